@@ -1,6 +1,8 @@
 """The gRPC API (``grasp.v1.GraspDetector``) over the shared detector, with health and reflection.
 
 * ``Detect``: one frame, its result; errors are statuses from ``service.errors.ERROR_TABLE``.
+* ``Frame.object`` (optionally with ``Frame.rule``, as HTTP's ``?object=&rule=``): the grasps on that
+  detected object only; a bad rule, or a rule without an object, is INVALID_ARGUMENT.
 * ``DetectStream``: one result per processed frame, same ``frame_id``.  A stream
   holds at most one frame in work and one pending; a newer frame replaces the
   pending one, which is dropped and counted (``dropped_before``), so a client
@@ -81,6 +83,7 @@ def to_object_proto(obj: ObjectDetection, frame: grasp_pb2.Frame) -> grasp_pb2.G
                         corners=[grasp_pb2.Point(x=x, y=y) for x, y in g["corners"]])
         for g in body["grasps"])
     result.found = body["found"]
+    result.rule = body["rule"]
     result.objects.extend(grasp_pb2.DetectedObject(label=o["class"], score=o["score"], box=o["box"])
                           for o in body["objects"])
     return result
@@ -133,11 +136,14 @@ class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
         remaining = context.time_remaining()
         deadline = self.detector.deadline(started, None if remaining is None else remaining * MS)
         if frame.object:
-            det_info, rule = self.detector.object_request(frame.object, None)
+            det_info, rule = self.detector.object_request(frame.object, frame.rule or None)
             with self.detector.admit_object(params, det_info):
                 self._check_size(frame)
                 obj = await self.detector.detect_object(frame.image, params, frame.object, rule, deadline, started)
             return to_object_proto(obj, frame)
+        if frame.rule:
+            raise ServiceError(ErrorKind.INVALID_ARGUMENT, f"rule {frame.rule!r} applies to object requests "
+                               "(set Frame.object)")
         with self.detector.admit(params):
             self._check_size(frame)
             det = await self.detector.detect(frame.image, params, deadline, started)

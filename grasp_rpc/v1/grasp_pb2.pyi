@@ -31,7 +31,7 @@ class Grasp(_message.Message):
     def __init__(self, center: _Optional[_Union[Point, _Mapping]] = ..., width: _Optional[float] = ..., height: _Optional[float] = ..., angle: _Optional[float] = ..., score: _Optional[float] = ..., corners: _Optional[_Iterable[_Union[Point, _Mapping]]] = ...) -> None: ...
 
 class Frame(_message.Message):
-    __slots__ = ("frame_id", "capture_time_ns", "image", "model", "top_k", "min_score", "object", "scale")
+    __slots__ = ("frame_id", "capture_time_ns", "image", "model", "top_k", "min_score", "object", "scale", "rule")
     FRAME_ID_FIELD_NUMBER: _ClassVar[int]
     CAPTURE_TIME_NS_FIELD_NUMBER: _ClassVar[int]
     IMAGE_FIELD_NUMBER: _ClassVar[int]
@@ -40,6 +40,7 @@ class Frame(_message.Message):
     MIN_SCORE_FIELD_NUMBER: _ClassVar[int]
     OBJECT_FIELD_NUMBER: _ClassVar[int]
     SCALE_FIELD_NUMBER: _ClassVar[int]
+    RULE_FIELD_NUMBER: _ClassVar[int]
     frame_id: int
     capture_time_ns: int
     image: bytes
@@ -48,7 +49,8 @@ class Frame(_message.Message):
     min_score: float
     object: str
     scale: float
-    def __init__(self, frame_id: _Optional[int] = ..., capture_time_ns: _Optional[int] = ..., image: _Optional[bytes] = ..., model: _Optional[str] = ..., top_k: _Optional[int] = ..., min_score: _Optional[float] = ..., object: _Optional[str] = ..., scale: _Optional[float] = ...) -> None: ...
+    rule: str
+    def __init__(self, frame_id: _Optional[int] = ..., capture_time_ns: _Optional[int] = ..., image: _Optional[bytes] = ..., model: _Optional[str] = ..., top_k: _Optional[int] = ..., min_score: _Optional[float] = ..., object: _Optional[str] = ..., scale: _Optional[float] = ..., rule: _Optional[str] = ...) -> None: ...
 
 class Timing(_message.Message):
     __slots__ = ("decode_ms", "queue_ms", "inference_ms", "postprocess_ms", "total_ms")
@@ -83,7 +85,7 @@ class FrameError(_message.Message):
     def __init__(self, code: _Optional[str] = ..., message: _Optional[str] = ...) -> None: ...
 
 class GraspResult(_message.Message):
-    __slots__ = ("frame_id", "capture_time_ns", "model", "model_version", "width", "height", "grasps", "timing", "dropped_before", "found", "objects", "error")
+    __slots__ = ("frame_id", "capture_time_ns", "model", "model_version", "width", "height", "grasps", "timing", "dropped_before", "found", "objects", "error", "rule")
     FRAME_ID_FIELD_NUMBER: _ClassVar[int]
     CAPTURE_TIME_NS_FIELD_NUMBER: _ClassVar[int]
     MODEL_FIELD_NUMBER: _ClassVar[int]
@@ -96,6 +98,7 @@ class GraspResult(_message.Message):
     FOUND_FIELD_NUMBER: _ClassVar[int]
     OBJECTS_FIELD_NUMBER: _ClassVar[int]
     ERROR_FIELD_NUMBER: _ClassVar[int]
+    RULE_FIELD_NUMBER: _ClassVar[int]
     frame_id: int
     capture_time_ns: int
     model: str
@@ -108,4 +111,5 @@ class GraspResult(_message.Message):
     found: bool
     objects: _containers.RepeatedCompositeFieldContainer[DetectedObject]
     error: FrameError
-    def __init__(self, frame_id: _Optional[int] = ..., capture_time_ns: _Optional[int] = ..., model: _Optional[str] = ..., model_version: _Optional[str] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., grasps: _Optional[_Iterable[_Union[Grasp, _Mapping]]] = ..., timing: _Optional[_Union[Timing, _Mapping]] = ..., dropped_before: _Optional[int] = ..., found: _Optional[bool] = ..., objects: _Optional[_Iterable[_Union[DetectedObject, _Mapping]]] = ..., error: _Optional[_Union[FrameError, _Mapping]] = ...) -> None: ...
+    rule: str
+    def __init__(self, frame_id: _Optional[int] = ..., capture_time_ns: _Optional[int] = ..., model: _Optional[str] = ..., model_version: _Optional[str] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., grasps: _Optional[_Iterable[_Union[Grasp, _Mapping]]] = ..., timing: _Optional[_Union[Timing, _Mapping]] = ..., dropped_before: _Optional[int] = ..., found: _Optional[bool] = ..., objects: _Optional[_Iterable[_Union[DetectedObject, _Mapping]]] = ..., error: _Optional[_Union[FrameError, _Mapping]] = ..., rule: _Optional[str] = ...) -> None: ...

@@ -68,7 +68,9 @@ def test_detect_single_model_and_default_top_k(stub):
     (grasp_pb2.Frame(image=encode(camera_frame()), top_k=10_000), grpc.StatusCode.INVALID_ARGUMENT, "top_k"),
     (grasp_pb2.Frame(image=encode(camera_frame()), object="banana"), grpc.StatusCode.INVALID_ARGUMENT,
      "object"),
-], ids=["garbage", "empty", "model", "top_k", "object"])
+    (grasp_pb2.Frame(image=encode(camera_frame()), rule="highest_score"), grpc.StatusCode.INVALID_ARGUMENT,
+     "applies to object requests"),
+], ids=["garbage", "empty", "model", "top_k", "object", "rule-without-object"])
 def test_detect_errors_map_to_status_codes(stub, frame, code, words):
     with pytest.raises(grpc.RpcError) as info:
         stub.Detect(frame, timeout=RPC_TIMEOUT_S)

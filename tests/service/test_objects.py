@@ -133,7 +133,7 @@ def test_same_answer_as_computed_here(http, object_models):
     scores = np.array([g["score"] for g in ref])
     dets = Detections(BOXES.astype(float) * 2, SCORES.max(1).astype(float), SCORES.argmax(1), tuple(CLASSES))
     want = select_object_grasps(dets, rects, scores, "hammer", "nearest_centroid").to_json()["grasps"][:5]
-    got = _post(http, object="hammer", rule="nearest_centroid").json()["grasps"]
+    got = _post(http, object="pliers", rule="nearest_centroid").json()["grasps"]
     assert len(got) == len(want)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g["center"], w["center"], atol=0.05)
@@ -183,6 +183,44 @@ def test_grpc_object_field(osvc):
         with pytest.raises(grpc.RpcError) as e:
             stub.Detect(grasp_pb2.Frame(image=frame.image, object="banana", scale=SCALE), timeout=30)
         assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+
+
+def test_grpc_rule_field_orders_like_http(osvc, http):
+    with grpc.insecure_channel(osvc.grpc_target) as channel:
+        stub = grasp_pb2_grpc.GraspDetectorStub(channel)
+        image = encode(_frame(), "PNG")
+        for rule in ("highest_score", "nearest_centroid"):
+            res = stub.Detect(grasp_pb2.Frame(image=image, object="pliers", rule=rule, scale=SCALE), timeout=30)
+            want = _post(http, object="pliers", rule=rule).json()
+            assert res.found and res.rule == rule == want["rule"]
+            got = [[g.center.x, g.center.y, g.score] for g in res.grasps]
+            np.testing.assert_allclose(got, [[*g["center"], g["score"]] for g in want["grasps"]], atol=1e-3)
+        default = stub.Detect(grasp_pb2.Frame(image=image, object="pliers", scale=SCALE), timeout=30)
+        assert default.rule == "highest_score"  # the rule unset: the service's default, as over HTTP
+        nearest = stub.Detect(grasp_pb2.Frame(image=image, object="pliers", rule="nearest_centroid", scale=SCALE),
+                              timeout=30)
+        def centres(r: grasp_pb2.GraspResult) -> list[tuple[float, float]]:
+            return [(round(g.center.x, 2), round(g.center.y, 2)) for g in r.grasps]
+
+        assert centres(nearest) != centres(default)  # the rule was applied
+
+
+@pytest.mark.parametrize(("fields", "words"), [
+    ({"object": "pliers", "rule": "random"}, "rule must be one of ['highest_score', 'nearest_centroid'], got 'random'"),
+    ({"rule": "nearest_centroid"}, "applies to object requests"),
+])
+def test_grpc_bad_rule_is_invalid_argument(osvc, fields, words):
+    with grpc.insecure_channel(osvc.grpc_target) as channel:
+        stub = grasp_pb2_grpc.GraspDetectorStub(channel)
+        with pytest.raises(grpc.RpcError) as e:
+            stub.Detect(grasp_pb2.Frame(image=encode(_frame(), "PNG"), scale=SCALE, **fields), timeout=30)
+        assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and words in e.value.details()
+        # on a stream the same frame gets a FrameError and the stream goes on
+        frames = [grasp_pb2.Frame(frame_id=1, image=encode(_frame(), "PNG"), scale=SCALE, **fields),
+                  grasp_pb2.Frame(frame_id=2, image=encode(_frame(), "PNG"), scale=SCALE, object="pliers")]
+        results = list(stub.DetectStream(iter(frames), timeout=30))
+        assert results[0].error.code == "invalid_argument" and words in results[0].error.message
+        assert results[-1].frame_id == 2 and results[-1].found
 
 
 def test_no_detector_loaded(tmp_path):
