@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from robot.backends.base import BaxterBackend, RobotError
@@ -64,8 +65,16 @@ def plan_pick(backend: BaxterBackend, pose: GraspPose, calib: Calibration) -> Pi
     return PickPlan(pose, joints, calib.gripper.percent(pose.opening + calib.gripper.margin))
 
 
-def execute_pick(backend: BaxterBackend, plan: PickPlan, move_timeout_s: float = 15.0) -> PickReport:
-    """Run the planned sequence; stops at the first failed step (:class:`PickError`)."""
+def execute_pick(
+    backend: BaxterBackend,
+    plan: PickPlan,
+    move_timeout_s: float = 15.0,
+    on_step: Callable[[str], None] | None = None,
+) -> PickReport:
+    """Run the planned sequence; stops at the first failed step (:class:`PickError`).
+
+    ``on_step(name)`` is called after each step that succeeded (e.g. to see what is held at ``handover``).
+    """
     report = PickReport()
 
     def step(name: str, fn, *args) -> None:
@@ -76,6 +85,8 @@ def execute_pick(backend: BaxterBackend, plan: PickPlan, move_timeout_s: float =
         LOG.info("pick step %s: %s", name, "ok" if ok else "FAILED")
         if not ok:
             raise PickError(f"pick step {name!r} failed")
+        if on_step is not None:
+            on_step(name)
 
     if not backend.state().gripper_calibrated:
         step("gripper_calibrate", backend.gripper_calibrate)

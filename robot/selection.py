@@ -1,4 +1,4 @@
-"""Which grasp to act on: highest score, nearest an object's centroid, or inside an object box.
+"""Which grasp to act on: highest score, nearest an object's centroid, inside an object box, or the service's first.
 
 When nothing qualifies the caller gets ``None`` and a warning is logged: no motion follows.
 """
@@ -20,13 +20,14 @@ LOG = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class SelectionRule:
-    """``mode``: ``best`` (highest score), ``nearest`` (to ``centroid``), ``box`` (centre inside ``box``).
+    """``mode``: ``best`` (highest score), ``nearest`` (to ``centroid``), ``box`` (centre inside ``box``),
+    ``first`` (the service's order: for an object request, the grasp its rule chose).
 
     ``label``: take the centroid / box from the result's detected object of that label instead.
     ``max_distance_px``: for ``nearest``, grasps farther than this do not qualify.
     """
 
-    mode: Literal["best", "nearest", "box"] = "best"
+    mode: Literal["best", "nearest", "box", "first"] = "best"
     centroid: tuple[float, float] | None = None
     box: tuple[float, float, float, float] | None = None
     label: str | None = None
@@ -70,6 +71,8 @@ def select_grasp(det: Detections, rule: SelectionRule = SelectionRule()) -> Sele
         if rule.max_distance_px is not None:
             ok &= dist <= rule.max_distance_px
         key = np.where(ok, -dist, -np.inf)
+    elif rule.mode == "first":
+        key = np.where(ok, -np.arange(len(det), dtype=np.float64), -np.inf)
     else:
         if rule.mode == "box":
             if box is None:

@@ -205,6 +205,24 @@ class SimWorld:
         depth = FAR * NEAR / (FAR - (FAR - NEAR) * zb)
         return rgb, depth.astype(np.float32), ep
 
+    def segmentation(self) -> np.ndarray:
+        """Body unique id per pixel (H, W) int (-1: background) as the calibrated camera sees it now."""
+        cam = self.calib.camera
+        ep = self.link_pose(f"{self.calib.pick.limb}_gripper") if self.calib.hand_eye else None
+        *_, seg = pb.getCameraImage(
+            cam.width,
+            cam.height,
+            _gl_view_matrix(self.calib.base_from_camera(ep)),
+            _gl_projection(self.calib),
+            renderer=pb.ER_TINY_RENDERER,
+            physicsClientId=self.client,
+        )
+        return np.asarray(seg, dtype=np.int64).reshape(cam.height, cam.width)
+
+    def table_centre(self) -> np.ndarray:
+        """Where objects go (base frame, on the table surface): see :meth:`_table_centre`."""
+        return self._table_centre()
+
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             pb.stepSimulation(physicsClientId=self.client)
@@ -314,6 +332,7 @@ class SimBaxter(BaxterBackend):
         )
         self._enabled = False
         self._calibrated = False
+        self.motions = 0  # commanded arm and gripper motions (go_home's teleport is not one)
         self._gripper_target = 100.0
         self._set_fingers(100.0)
         self.go_home()
@@ -413,6 +432,7 @@ class SimBaxter(BaxterBackend):
         self, joints: dict[str, float], timeout_s: float = 4.0, tolerance: float = JOINT_TOLERANCE_RAD
     ) -> bool:
         """Drive the joints with position motors, stepping physics (``timeout_s`` of simulated time)."""
+        self.motions += 1
         self._hold(joints)
         target = np.array(list(joints.values()))
         for _ in range(int(timeout_s / TIME_STEP)):
@@ -429,6 +449,7 @@ class SimBaxter(BaxterBackend):
     def gripper_go(self, position: float, timeout_s: float = 1.0) -> None:
         if not self._calibrated:
             raise RobotError("gripper not calibrated: calibrate it first")
+        self.motions += 1
         self._gripper_target = float(position)
         self._set_fingers(position)
         target = float(np.clip(position, 0, 100)) / 100 * FINGER_TRAVEL_M

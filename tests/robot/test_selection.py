@@ -36,6 +36,15 @@ def test_inside_box_takes_best_inside():
     assert select_grasp(_det(), SelectionRule("box", box=(400, 250, 600, 350))).index == 2
 
 
+def test_first_keeps_the_services_order(caplog):
+    # an object request's grasps come ordered by the service's rule: the first qualifying one is its choice
+    assert select_grasp(_det(), SelectionRule("first")).index == 0
+    assert select_grasp(_det(), SelectionRule("first", min_score=0.6)).index == 1
+    with caplog.at_level(logging.WARNING):
+        assert select_grasp(_det(), SelectionRule("first", label="pliers")) is None
+    assert "'pliers' not detected" in caplog.text
+
+
 def test_box_from_detected_object_label(caplog):
     det = _det([DetectedObject("cup", 0.8, (60, 60, 160, 160)), DetectedObject("drill", 0.9, (450, 250, 560, 360))])
     assert select_grasp(det, SelectionRule("box", label="cup")).index == 0
