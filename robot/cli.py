@@ -16,6 +16,7 @@ import json
 import logging
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -36,6 +37,9 @@ LOG = logging.getLogger("robot")
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_SERVICE, EXIT_ROBOT, EXIT_REFUSED = 0, 1, 2, 3, 4, 5
 DEFAULT_TOLERANCE_PX = 3.0
 RUN_POLL_S = 0.05
+HELDOUT_START = 100_000  # robot.tool_sim's default first held-out tool scene (kept here: no pybullet import)
+ABSENT_FRACTION = 0.2
+OBJECT_RULES = ("highest_score", "nearest_centroid")  # the service's rules (GET /objects lists them)
 
 
 class Refused(RuntimeError):
@@ -62,10 +66,21 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--rosbridge", help="rosbridge host:port")
         p.add_argument("--ros-master-uri")
         p.add_argument("--source", help="camera: device index, video file, URL, image directory, or 'ros'")
-        p.add_argument("--select", choices=["best", "nearest", "box"], default="best")
+        p.add_argument(
+            "--select",
+            choices=["best", "nearest", "box", "first"],
+            default="best",
+            help="best score, nearest --centroid, inside --box, or the service's first (its rule's choice)",
+        )
         p.add_argument("--centroid", type=lambda s: _floats(s, 2), help="x,y pixels (for --select nearest)")
         p.add_argument("--box", type=lambda s: _floats(s, 4), help="x0,y0,x1,y1 pixels (for --select box)")
         p.add_argument("--label", help="take centroid/box from the service's detected object of this label")
+        p.add_argument(
+            "--rule",
+            choices=list(OBJECT_RULES),
+            help="with --object/--say/--label: the service's grasp rule on the object (default: its default, "
+            "highest_score)",
+        )
         p.add_argument("--min-score", type=float, default=0.0)
         p.add_argument("--no-depth", action="store_true", help="ignore depth images: use the table plane")
         p.add_argument(
@@ -82,7 +97,20 @@ def build_parser() -> argparse.ArgumentParser:
     pick.add_argument("--seed", type=int, default=0)
     pick.add_argument("--objects", choices=["held-out", "cubes"], default="held-out")
     pick.add_argument("--plan-only", action="store_true", help="stop after IK: no motion")
-    pick.add_argument("--object", help="pick this tool class: the service's detector finds it (e.g. pliers)")
+    pick.add_argument(
+        "--absent",
+        type=float,
+        default=ABSENT_FRACTION,
+        help="--sim with --object/--say: fraction of trials on a scene without the tool",
+    )
+    pick.add_argument(
+        "--scene-start", type=int, default=HELDOUT_START, help="--sim with --object/--say: first held-out tool scene"
+    )
+    pick.add_argument("--report", metavar="JSON", help="--sim: also write the JSON summary to this file")
+    pick.add_argument(
+        "--object",
+        help="pick this tool class: the service's detector finds it (e.g. pliers); with --sim: tool scenes",
+    )
     pick.add_argument("--say", metavar="TEXT", help='a text command naming the tool, e.g. "give me the pliers"')
     pick.add_argument(
         "--classes", help=f"comma list of classes --say may name (default: {','.join(SYNONYMS)})", default=""
@@ -102,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _settings(args: argparse.Namespace, base: RobotSettings) -> RobotSettings:
     over = {
         k: getattr(args, k)
-        for k in ("service", "model", "backend", "rosbridge", "ros_master_uri")
+        for k in ("service", "model", "backend", "rosbridge", "ros_master_uri", "rule")
         if getattr(args, k, None) is not None
     }
     return base.model_copy(update=over)
@@ -115,13 +143,19 @@ def _stream_settings(s: RobotSettings, args: argparse.Namespace) -> StreamSettin
         top_k=s.top_k,
         min_score=args.min_score,
         object=args.label or "",
+        rule=s.rule if args.label else "",
         scale=args.scale,
         detect_timeout_s=s.detect_timeout_s,
         connect_timeout_s=s.connect_timeout_s,
     )
 
 
-def _rule(args: argparse.Namespace) -> SelectionRule:
+def _rule(args: argparse.Namespace, s: RobotSettings | None = None) -> SelectionRule:
+    if s is not None and s.rule:
+        if s.rule not in OBJECT_RULES:
+            raise CalibrationError(f"rule must be one of {list(OBJECT_RULES)}, got {s.rule!r}")
+        if not args.label:
+            raise CalibrationError(f"--rule {s.rule} applies to object requests: give --object, --say or --label")
     if args.select == "nearest" and args.centroid is None and args.label is None:
         raise CalibrationError("--select nearest needs --centroid or --label")
     if args.select == "box" and args.box is None and args.label is None:
@@ -202,29 +236,48 @@ def _requested_object(args: argparse.Namespace) -> str | None:
     return args.object or None
 
 
+def _sim_picks(
+    args: argparse.Namespace, calib: Calibration, client: GraspClient, rule: SelectionRule, wanted: str | None
+) -> dict:
+    """The ``--sim`` trials: single held-out objects, or (``wanted``) fetching a tool from tool scenes."""
+    if not wanted:
+        from robot.sim_run import SimRunConfig, run_sim_picks
+
+        return run_sim_picks(
+            calib, client.detect, SimRunConfig(args.trials, args.seed, args.objects, not args.no_depth), rule
+        )
+    from robot.tool_sim import ToolRunConfig, UnknownSimTool, run_tool_picks
+
+    cfg = ToolRunConfig(wanted, args.trials, args.seed, args.scene_start, args.absent, not args.no_depth)
+    try:
+        return run_tool_picks(calib, client.detect, cfg, rule, warn=_warn)
+    except UnknownSimTool as e:
+        raise Refused(str(e)) from None
+
+
+def _warn(text: str) -> None:
+    """The operator's visual warning: on stderr whatever the log level."""
+    print(f"WARNING: {text}", file=sys.stderr, flush=True)
+
+
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
     wanted = _requested_object(args)
     if wanted:
-        if args.sim:
-            raise CalibrationError("--object/--say with --sim: use loadtest/bench_objects.py for tool scenes")
-        args.label = wanted  # the service returns only grasps on it; select inside its box
+        args.label = wanted  # the service returns only grasps on it, ordered by its rule
         if args.select == "best":
-            args.select = "box"
+            args.select = "first"  # the service's choice
         LOG.info("asking the service for grasps on the %s", wanted)
-    rule = _rule(args)
+    rule = _rule(args, s)
     with GraspClient(_stream_settings(s, args)) as client:
         client.wait_ready()
         if args.sim:
-            from robot.sim_run import SimRunConfig, run_sim_picks
-
-            summary = run_sim_picks(
-                calib,
-                client.detect,
-                SimRunConfig(args.trials, args.seed, args.objects, not args.no_depth),
-                rule,
-            )
-            print(json.dumps(summary))
+            summary = _sim_picks(args, calib, client, rule, wanted)
+            text = json.dumps(summary)
+            if args.report:
+                Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+                Path(args.report).write_text(text + "\n")
+            print(text)
             return EXIT_OK
         robot = connect_backend(s, calib.pick.limb)
         try:
@@ -244,7 +297,7 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
 
 def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
-    rule = _rule(args)
+    rule = _rule(args, s)
     ss = _stream_settings(s, args)
     with GraspClient(ss) as probe:
         probe.wait_ready()

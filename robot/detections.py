@@ -43,6 +43,7 @@ class Detections:
     received_ns: int = field(default_factory=time.time_ns)
     dropped_before: int = 0
     error: str = ""  # set when the service could not serve this frame ("code: message")
+    rule: str = ""  # object requests: the rule the service ordered the grasps on each instance by
 
     def age_s(self, now_ns: int | None = None) -> float:
         """Seconds since the frame was captured (client clock)."""
@@ -77,4 +78,5 @@ def from_result(result, received_ns: int | None = None) -> Detections:
         received_ns=time.time_ns() if received_ns is None else received_ns,
         dropped_before=int(result.dropped_before),
         error=f"{result.error.code}: {result.error.message}" if result.HasField("error") else "",
+        rule=result.rule,
     )

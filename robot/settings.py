@@ -15,6 +15,7 @@ class RobotSettings(BaseSettings):
     service: str = "localhost:50051"
     model: str = "multi"
     top_k: int = 10
+    rule: str = ""  # object requests: the service's grasp rule (highest_score | nearest_centroid); "": default
     backend: str = "dry-run"
     rosbridge: str = "localhost:9090"
     ros_master_uri: str | None = None

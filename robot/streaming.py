@@ -39,6 +39,7 @@ class StreamSettings:
     top_k: int = 10
     min_score: float = 0.0
     object: str = ""
+    rule: str = ""  # with object: the service's grasp rule (highest_score / nearest_centroid); "": its default
     detect_timeout_s: float = 3.0
     stream_deadline_s: float = 600.0
     response_timeout_s: float = 3.0
@@ -76,6 +77,7 @@ def _request(frame: CapturedFrame, s: StreamSettings) -> grasp_pb2.Frame:
         top_k=s.top_k,
         min_score=s.min_score,
         object=s.object,
+        rule=s.rule,
         scale=s.scale,
     )
 

@@ -10,7 +10,7 @@ import pytest
 from robot_testlib import CONFIGS, FakeDetector, serve
 
 from grasp_rpc.v1 import grasp_pb2
-from robot.cli import EXIT_OK, EXIT_REFUSED, main
+from robot.cli import EXIT_CONFIG, EXIT_OK, EXIT_REFUSED, main
 from robot.commands import ParsedCommand, UnknownToolError, parse_command
 
 SIM_YAML = str(CONFIGS / "sim_fixed_camera.yaml")
@@ -65,10 +65,12 @@ class ToolService(FakeDetector):
     def __init__(self) -> None:
         super().__init__(grasps=lambda rgb: [(320.0, 240.0, 60.0, 20.0, 0.3, 0.9), (40.0, 40.0, 60.0, 20.0, 0.0, 0.95)])
         self.objects_asked: list[str] = []
+        self.rules_asked: list[str] = []
 
     def _result(self, frame):
         result = super()._result(frame)
         self.objects_asked.append(frame.object)
+        self.rules_asked.append(frame.rule)
         if not frame.object:
             return result
         if frame.object != "pliers":
@@ -119,3 +121,35 @@ def test_unknown_word_is_refused_before_anything(caplog):
     code = main(["pick", "--config", SIM_YAML, "--service", "127.0.0.1:1", "--say", "bring me the banana"])
     assert code == EXIT_REFUSED
     assert "I don't know 'banana'" in caplog.text and "I can fetch: hammer" in caplog.text
+
+
+def test_rule_is_sent_with_the_object_request(tool_service, frames, capsys):
+    servicer, target = tool_service
+    args = ["pick", "--config", SIM_YAML, "--service", target, "--source", frames, "--object", "pliers"]
+    assert main([*args, "--rule", "nearest_centroid"]) == EXIT_OK
+    assert main(args) == EXIT_OK
+    assert servicer.rules_asked == ["nearest_centroid", ""]  # unset: the service's default
+    assert json.loads(capsys.readouterr().out.splitlines()[0])["moved"]
+
+
+def test_rule_from_the_environment(tool_service, frames, monkeypatch):
+    servicer, target = tool_service
+    monkeypatch.setenv("ROBOT_RULE", "nearest_centroid")
+    assert main(["pick", "--config", SIM_YAML, "--service", target, "--source", frames, "--say", "the pliers"]) == 0
+    assert servicer.rules_asked == ["nearest_centroid"]
+
+
+def test_rule_without_an_object_is_refused_before_anything(tool_service, frames, caplog):
+    servicer, target = tool_service
+    code = main(["pick", "--config", SIM_YAML, "--service", target, "--source", frames, "--rule", "highest_score"])
+    assert code == EXIT_CONFIG and "applies to object requests" in caplog.text
+    assert servicer.objects_asked == []  # nothing was asked, nothing moved
+
+
+def test_stream_settings_carry_the_rule():
+    from robot.sources import CapturedFrame
+    from robot.streaming import StreamSettings, _request
+
+    frame = CapturedFrame(np.zeros((8, 8, 3), np.uint8), stamp_ns=2, frame_id=1)
+    req = _request(frame, StreamSettings(object="pliers", rule="nearest_centroid"))
+    assert (req.object, req.rule) == ("pliers", "nearest_centroid")

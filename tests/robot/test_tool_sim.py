@@ -1,0 +1,114 @@
+"""``robot pick --sim --object/--say``: tool scenes in the simulated Baxter cell (fake and real service)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from robot_testlib import CONFIGS, FakeDetector, serve
+from test_service_integration import MODELS, service_target  # noqa: F401 (the real service fixture)
+
+from robot.cli import EXIT_OK, EXIT_REFUSED, main
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(importlib.util.find_spec("pybullet") is None, reason="pybullet (sim extra) not installed"),
+]
+SIM_YAML = str(CONFIGS / "sim_fixed_camera.yaml")
+RUN_TIMEOUT_S = 300
+
+
+def test_scene_on_the_cell_table_is_in_view_and_registered(sim_calib):
+    from robot.simulation import SimBaxter, SimWorld
+    from robot.tool_sim import place_tool_scene
+    from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
+
+    world, tools = SimWorld(sim_calib), ToolWorld()
+    try:
+        SimBaxter(world)
+        spec = make_tool_scene(tools, scene_seed("heldout", 100_007))
+        placed = place_tool_scene(world, spec)
+        assert placed and any(o.cls for o in placed)
+        seg = world.segmentation()
+        for o in placed:
+            assert np.count_nonzero(seg == o.body) > 0  # seen by the cell's camera
+            assert o.rest_z > sim_calib.table_height - 0.01  # resting on the cell's table
+        assert {o.body for o in placed} == {s.body for s in world.objects}
+        world.clear_objects()
+        assert not np.isin(world.segmentation(), [o.body for o in placed]).any()
+    finally:
+        tools.close()
+        world.close()
+
+
+def test_not_found_warns_and_never_moves(capsys):
+    servicer = FakeDetector(grasps=lambda rgb: [(320.0, 240.0, 40.0, 20.0, 0.0, 0.9)])
+    original = servicer._result
+
+    def not_found(frame):
+        result = original(frame)
+        del result.grasps[:]
+        result.found = False
+        return result
+
+    servicer._result = not_found
+    server, port = serve(servicer)
+    try:
+        code = main(
+            ["pick", "--sim", "--config", SIM_YAML, "--service", f"127.0.0.1:{port}", "--object", "wrench",
+             "--trials", "2", "--absent", "0.5", "--seed", "3"]
+        )  # fmt: skip
+    finally:
+        server.stop(grace=None)
+    assert code == EXIT_OK
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["object"] == "wrench" and summary["trials"] == 2
+    for r in summary["records"]:
+        assert r["outcome"] == "not_found" and r["moved"] is False and r["lifted"] == []
+        assert ("wrench" in r["on_table"]) == r["present"]
+    assert captured.err.count("WARNING: trial") == 2 and "no wrench on the table" in captured.err
+
+
+def test_a_tool_the_simulation_cannot_build_is_refused(fake_service, caplog):
+    _, target = fake_service
+    code = main(["pick", "--sim", "--config", SIM_YAML, "--service", target, "--object", "banana", "--trials", "1"])
+    assert code == EXIT_REFUSED and "the simulation has no 'banana'" in caplog.text
+
+
+@pytest.mark.skipif(
+    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
+    reason="needs models/objdet.onnx and the serve extra",
+)
+def test_fetch_the_pliers_with_the_real_service(service_target, tmp_path):  # noqa: F811
+    report = tmp_path / "report.json"
+    out = subprocess.run(
+        [sys.executable, "-m", "robot.cli", "pick", "--sim", "--config", SIM_YAML, "--service", service_target,
+         "--say", "give me the pliers", "--trials", "4", "--absent", "0.25", "--seed", "0", "--report", str(report)],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    summary = json.loads(out.stdout)
+    assert json.loads(report.read_text()) == summary
+    assert summary["object"] == "pliers" and summary["trials"] == 4 and summary["model_version"]
+    records = summary["records"]
+    assert {r["scene"] for r in records} <= set(range(100_000, 101_000))  # held-out tool scenes
+    delivered = [r for r in records if r["outcome"] == "delivered"]
+    assert delivered, records  # this seed's run hands over the pliers at least once
+    for r in records:
+        assert r["present"] == ("pliers" in r["on_table"])
+        if r["outcome"] == "delivered":
+            assert r["present"] and "pliers" in r["lifted"] and r["moved"]
+        if r["outcome"] == "wrong_object":
+            assert "pliers" not in r["lifted"]
+        if r["outcome"] == "not_found":
+            assert not r["moved"] and not r["lifted"]
+    absent = [r for r in records if not r["present"]]
+    assert absent and all(r["outcome"] == "not_found" and not r["moved"] for r in absent), absent
+    assert out.stderr.count("WARNING: trial") == sum(r["outcome"] == "not_found" for r in records)
