@@ -345,9 +345,12 @@ def _attempt(
         return {"outcome": NOTHING, "stage": "no_grasp"}
     out["score"] = round(sel.score, 4)
     held: list[PlacedObject] = []
+    at_lift: list[PlacedObject] = []
 
     def look(step: str) -> None:
-        if step == "handover":
+        if step == "lift":
+            at_lift.extend(_held(world, placed, lift))
+        elif step == "handover":
             held.extend(_held(world, placed, lift))
 
     stage = "pose_error"
@@ -374,6 +377,7 @@ def _attempt(
             held.extend(_held(world, placed, lift))
     names = [o.cls or o.name for o in held]
     out["lifted"] = names
+    out["held_at_lift"] = [o.cls or o.name for o in at_lift]
     if cfg.wanted in names:
         out["outcome"] = DELIVERED
     elif names:
