@@ -33,6 +33,11 @@ __all__ = [
 HALF_PI = np.pi / 2
 # Relative tolerance for "point lies inside or on the boundary" tests.
 _INSIDE_RTOL = 1e-9
+# Corner signs of ``to_corners`` along (u, v): the corners of a rectangle in its own frame.
+_SIGNS_U = np.array([-1.0, 1.0, 1.0, -1.0])
+_SIGNS_V = np.array([-1.0, -1.0, 1.0, 1.0])
+_NEXT_CORNER = np.array([1, 2, 3, 0])
+_SIDES = np.array([-1.0, 1.0])
 
 
 def wrap_angle(theta: np.ndarray | float) -> np.ndarray:
@@ -61,9 +66,7 @@ def to_corners(rects: np.ndarray) -> np.ndarray:
     c = r[:, None, 0:2]
     hw = (r[:, 2] / 2)[:, None, None] * u[:, None, :]
     hh = (r[:, 3] / 2)[:, None, None] * v[:, None, :]
-    signs_u = np.array([-1.0, 1.0, 1.0, -1.0])[None, :, None]
-    signs_v = np.array([-1.0, -1.0, 1.0, 1.0])[None, :, None]
-    return c + signs_u * hw + signs_v * hh
+    return c + _SIGNS_U[None, :, None] * hw + _SIGNS_V[None, :, None] * hh
 
 
 def from_corners(corners: np.ndarray) -> np.ndarray:
@@ -93,65 +96,67 @@ def polygon_area(points: np.ndarray) -> np.ndarray:
     return 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=-1) - np.roll(x, -1, axis=-1) * y, axis=-1))
 
 
-def _inside(points: np.ndarray, quad: np.ndarray, tol: np.ndarray) -> np.ndarray:
-    """Whether each point (N, P, 2) lies in the convex quad (N, 4, 2), boundary included."""
-    edges = np.roll(quad, -1, axis=1) - quad  # (N, 4, 2)
-    rel = points[:, :, None, :] - quad[:, None, :, :]  # (N, P, 4, 2)
-    cross = edges[:, None, :, 0] * rel[..., 1] - edges[:, None, :, 1] * rel[..., 0]
-    t = tol[:, None, None]
-    return np.all(cross >= -t, axis=2) | np.all(cross <= t, axis=2)
+def _corners_in_frame(r: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of rectangles ``r`` (N, 5) in the own frame (x along u, y along v) of ``frame`` (N, 5): x, y (N, 4)."""
+    cf, sf = np.cos(frame[:, 4]), np.sin(frame[:, 4])
+    cr, sr = np.cos(r[:, 4]), np.sin(r[:, 4])
+    dx, dy = r[:, 0] - frame[:, 0], r[:, 1] - frame[:, 1]
+    lx, ly = dx * cf - dy * sf, -dx * sf - dy * cf  # centre (d.u, d.v)
+    cos, sin = cr * cf + sr * sf, sr * cf - cr * sf  # relative rotation theta_r - theta_f
+    hu, hv = r[:, 2:3] / 2 * _SIGNS_U, r[:, 3:4] / 2 * _SIGNS_V  # (N, 4)
+    return (lx[:, None] + hu * cos[:, None] - hv * sin[:, None],
+            ly[:, None] + hu * sin[:, None] + hv * cos[:, None])
 
 
-def _edge_intersections(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Intersections of the 4 edges of ``a`` with the 4 of ``b``: points (N, 16, 2) and validity (N, 16)."""
-    a0, a1 = a, np.roll(a, -1, axis=1)
-    b0, b1 = b, np.roll(b, -1, axis=1)
-    da = (a1 - a0)[:, :, None, :]  # (N, 4, 1, 2)
-    db = (b1 - b0)[:, None, :, :]  # (N, 1, 4, 2)
-    diff = b0[:, None, :, :] - a0[:, :, None, :]  # (N, 4, 4, 2)
-    den = da[..., 0] * db[..., 1] - da[..., 1] * db[..., 0]
-    parallel = np.abs(den) < 1e-12 * (np.abs(da).sum(-1) * np.abs(db).sum(-1) + 1e-300)
-    safe = np.where(parallel, 1.0, den)
-    t = (diff[..., 0] * db[..., 1] - diff[..., 1] * db[..., 0]) / safe
-    s = (diff[..., 0] * da[..., 1] - diff[..., 1] * da[..., 0]) / safe
-    eps = 1e-12
-    valid = (~parallel) & (t >= -eps) & (t <= 1 + eps) & (s >= -eps) & (s <= 1 + eps)
-    pts = a0[:, :, None, :] + t[..., None] * da
-    n = a.shape[0]
-    return pts.reshape(n, 16, 2), valid.reshape(n, 16)
-
-
-def _convex_hull_area(points: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Area (N,) of the convex polygon spanned by the valid points (N, P, 2) of each row."""
+def _convex_hull_area(x: np.ndarray, y: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Area (N,) of the convex polygon whose vertices are the valid points (x, y), each (N, P), of each row."""
     count = valid.sum(axis=1)
-    centre = np.where(valid[..., None], points, 0.0).sum(axis=1) / np.maximum(count, 1)[:, None]
-    rel = points - centre[:, None, :]
-    ang = np.where(valid, np.arctan2(rel[..., 1], rel[..., 0]), np.inf)
-    order = np.argsort(ang, axis=1)
-    pts = np.take_along_axis(points, order[..., None], axis=1)
-    ok = np.take_along_axis(valid, order, axis=1)
-    last = pts[np.arange(len(pts)), np.maximum(count - 1, 0)]
-    pts = np.where(ok[..., None], pts, last[:, None, :])
-    return np.where(count >= 3, polygon_area(pts), 0.0)
+    n = np.maximum(count, 1)
+    x, y = np.where(valid, x, 0.0), np.where(valid, y, 0.0)
+    dx, dy = x - (x.sum(1) / n)[:, None], y - (y.sum(1) / n)[:, None]
+    # Invalid points sort last and are then replaced by the last valid one (zero-area repeats).
+    order = np.argsort(np.where(valid, np.arctan2(dy, dx), np.inf), axis=1)
+    rows = np.arange(len(x))[:, None]
+    last = np.maximum(count - 1, 0)[:, None]
+    order = np.where(np.arange(x.shape[1])[None, :] <= last, order, order[rows, last])
+    dx, dy = dx[rows, order], dy[rows, order]
+    nxt = np.roll(np.arange(x.shape[1]), -1)
+    area = 0.5 * np.abs((dx * dy[:, nxt] - dx[:, nxt] * dy).sum(1))
+    return np.where(count >= 3, area, 0.0)
 
 
 def rect_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Exact intersection area (N,) of rectangle pairs (N, 5), (N, 5), elementwise.
 
-    The intersection of two convex quads is the convex hull of the corners of
-    each inside the other and the edge-edge crossings.
+    Worked in the frame of ``a``, where it is the box ``|x| <= w/2, |y| <= h/2``:
+    the intersection is the convex hull of the corners of each rectangle inside
+    the other and the crossings of ``b``'s edges with the box's four lines.
     """
     ra = np.asarray(a, dtype=np.float64).reshape(-1, 5)
     rb = np.asarray(b, dtype=np.float64).reshape(-1, 5)
-    ca, cb = to_corners(ra), to_corners(rb)
-    scale = np.maximum(np.abs(ra[:, 2:4]).max(1), np.abs(rb[:, 2:4]).max(1))
-    tol = _INSIDE_RTOL * np.maximum(scale, 1e-12) ** 2
-    in_a = _inside(ca, cb, tol)
-    in_b = _inside(cb, ca, tol)
-    xs, xs_ok = _edge_intersections(ca, cb)
-    pts = np.concatenate([ca, cb, xs], axis=1)
-    ok = np.concatenate([in_a, in_b, xs_ok], axis=1)
-    return _convex_hull_area(pts, ok)
+    ha, hb = np.abs(ra[:, 2:4]) / 2, np.abs(rb[:, 2:4]) / 2  # half sizes (N, 2)
+    tol = (_INSIDE_RTOL * np.maximum(np.maximum(ha.max(1), hb.max(1)), 1e-12))[:, None]
+    ax, ay = ha[:, 0:1], ha[:, 1:2]
+    bx, by = _corners_in_frame(rb, ra)  # b's corners in a's frame
+    in_a = (np.abs(bx) <= ax + tol) & (np.abs(by) <= ay + tol)
+    ox, oy = _corners_in_frame(ra, rb)  # a's corners in b's frame
+    in_b = (np.abs(ox) <= hb[:, 0:1] + tol) & (np.abs(oy) <= hb[:, 1:2] + tol)
+    # crossings of b's edges (p0 -> p1) with the lines x = -w/2, w/2 and y = -h/2, h/2 of a
+    x0, y0 = bx[:, :, None], by[:, :, None]  # (N, 4, 1)
+    dx, dy = bx[:, _NEXT_CORNER, None] - x0, by[:, _NEXT_CORNER, None] - y0
+    line_x = (ax * _SIDES)[:, None, :]  # (N, 1, 2)
+    line_y = (ay * _SIDES)[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx, ty = (line_x - x0) / dx, (line_y - y0) / dy  # (N, 4, 2); inf/nan for parallel edges
+        yx, xy = y0 + tx * dy, x0 + ty * dx
+    tol3 = tol[:, :, None]
+    ok_x = (tx >= -_INSIDE_RTOL) & (tx <= 1 + _INSIDE_RTOL) & (np.abs(yx) <= ay[:, :, None] + tol3)
+    ok_y = (ty >= -_INSIDE_RTOL) & (ty <= 1 + _INSIDE_RTOL) & (np.abs(xy) <= ax[:, :, None] + tol3)
+    n = len(ra)
+    x = np.concatenate([bx, _SIGNS_U * ax, np.broadcast_to(line_x, (n, 4, 2)).reshape(n, 8), xy.reshape(n, 8)], 1)
+    y = np.concatenate([by, _SIGNS_V * ay, yx.reshape(n, 8), np.broadcast_to(line_y, (n, 4, 2)).reshape(n, 8)], 1)
+    ok = np.concatenate([in_a, in_b, ok_x.reshape(n, 8), ok_y.reshape(n, 8)], 1)
+    return _convex_hull_area(x, y, ok)
 
 
 def rect_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:

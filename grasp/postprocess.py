@@ -21,6 +21,8 @@ from grasp.geometry import rect_iou, to_corners
 # Candidates kept before NMS: bounds the O(K^2) cost of rotated NMS.
 DEFAULT_PRE_NMS = 50
 DEFAULT_NMS_IOU = 0.3
+# Rows of the pairwise IoU computed beyond the grasps still wanted (some candidates get suppressed).
+_NMS_SLACK = 3
 
 
 @dataclass(frozen=True)
@@ -34,24 +36,36 @@ class Ranked:
 def rotated_nms(rects: np.ndarray, scores: np.ndarray, iou_threshold: float, max_out: int) -> np.ndarray:
     """Greedy NMS on the oriented IoU; returns indices into ``rects`` (best first).
 
-    Only candidates whose circumscribed circles meet the kept one's can overlap it,
-    so the exact IoU is computed for those alone.
+    Only candidates whose circumscribed circles meet can overlap, so the exact IoU
+    is computed for those pairs alone, and for the next few undecided candidates
+    at once (one ``rect_iou`` call per chunk instead of one per kept grasp).
     """
     order = np.argsort(-scores, kind="stable")
-    radius = 0.5 * np.hypot(rects[:, 2], rects[:, 3])
+    r = rects[order]
+    n = len(r)
+    radius = 0.5 * np.hypot(r[:, 2], r[:, 3])
+    later = np.arange(n)
+    suppressed = np.zeros(n, dtype=bool)
     keep: list[int] = []
-    while order.size and len(keep) < max_out:
-        best = order[0]
-        keep.append(int(best))
-        rest = order[1:]
-        near = np.hypot(*(rects[rest, :2] - rects[best, :2]).T) < radius[rest] + radius[best]
-        suppressed = np.zeros(rest.size, dtype=bool)
-        if near.any():
-            cand = rest[near]
-            iou = rect_iou(np.repeat(rects[best : best + 1], cand.size, axis=0), rects[cand])
-            suppressed[near] = iou > iou_threshold
-        order = rest[~suppressed]
-    return np.asarray(keep, dtype=np.int64)
+    start = 0
+    while start < n and len(keep) < max_out:
+        chunk = start + np.flatnonzero(~suppressed[start:])[: max_out - len(keep) + _NMS_SLACK]
+        if not chunk.size:
+            break
+        gap = np.hypot(r[chunk, None, 0] - r[None, :, 0], r[chunk, None, 1] - r[None, :, 1])
+        near = (gap < radius[chunk, None] + radius[None, :]) & (later[None, :] > chunk[:, None]) & ~suppressed
+        row, col = np.nonzero(near)
+        overlaps = np.zeros(near.shape, dtype=bool)
+        overlaps[row, col] = rect_iou(r[chunk[row]], r[col]) > iou_threshold
+        for k, i in enumerate(chunk):
+            if suppressed[i]:
+                continue
+            keep.append(int(i))
+            if len(keep) == max_out:
+                break
+            suppressed |= overlaps[k]
+        start = int(chunk[-1]) + 1
+    return order[np.asarray(keep, dtype=np.int64)]
 
 
 def rank_grasps(

@@ -7,8 +7,8 @@ command-line values win.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import logging
+import sys
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -17,6 +17,7 @@ from service.app import Service
 from service.settings import Settings
 
 EXIT_BAD_CONFIG = 2
+MS = 1000.0
 DESCRIPTION = "The grasp-detection service: HTTP and gRPC in one process (settings also from GRASP_* variables)."
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -48,8 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as e:
         log.error("cannot start: %s", e)
         return EXIT_BAD_CONFIG
+    sys.setswitchinterval(settings.gil_switch_interval_ms / MS)
     try:
-        asyncio.run(service.run())
+        service.serve()
     except OSError as e:  # a port in use, an address not on this machine
         log.error("cannot serve: %s", e)
         return EXIT_BAD_CONFIG

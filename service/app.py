@@ -14,9 +14,10 @@ import contextlib
 import logging
 import signal
 import socket
+import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import cv2
 import grpc
@@ -29,6 +30,7 @@ from service.http_app import create_app
 from service.metrics import Metrics
 from service.settings import Settings
 
+MS = 1000.0
 log = logging.getLogger("service")
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
@@ -50,6 +52,15 @@ def engine_config(settings: Settings) -> EngineConfig:
     return EngineConfig(sessions=settings.sessions, intra_op_threads=settings.intra_op_threads,
                         max_batch=settings.max_batch, max_wait_ms=settings.max_wait_ms,
                         queue_size=settings.queue_size, warmup_runs=settings.warmup_runs)
+
+
+def event_loop_factory(name: str) -> Callable[[], asyncio.AbstractEventLoop] | None:
+    """The loop factory of ``settings.event_loop`` (None: asyncio's default loop)."""
+    if name == "asyncio":
+        return None
+    import uvloop  # the serve extra installs it; imported only when chosen
+
+    return uvloop.new_event_loop
 
 
 def _bind(host: str, port: int) -> socket.socket:
@@ -86,6 +97,11 @@ class Service:
         if self._loop is not None and self._stop is not None and not self._loop.is_closed():
             self._loop.call_soon_threadsafe(self._stop.set)
 
+    def serve(self, handle_signals: bool = True) -> None:
+        """Block in :meth:`run` on the event loop the settings name (uvloop by default)."""
+        with asyncio.Runner(loop_factory=event_loop_factory(self.settings.event_loop)) as runner:
+            runner.run(self.run(handle_signals))
+
     async def run(self, handle_signals: bool = True) -> None:
         """Serve until :meth:`request_stop` or SIGTERM/SIGINT (``handle_signals``), then drain and stop."""
         s = self.settings
@@ -110,6 +126,8 @@ class Service:
             raise RuntimeError("the HTTP server did not start")
         log.info("listening: HTTP on http://%s:%d (docs at /docs), gRPC on %s:%d",
                  s.host, self.http_port, s.host, self.grpc_port)
+        log.info("event loop %s.%s; GIL switch interval %.2f ms", type(self._loop).__module__,
+                 type(self._loop).__name__, sys.getswitchinterval() * MS)
         self.listening.set()
         loading = asyncio.create_task(asyncio.to_thread(self.engine.start))
         stop = asyncio.create_task(self._stop.wait())

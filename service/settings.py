@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -53,6 +54,13 @@ class Settings(BaseSettings):
                             "bounds an accepted request's wait to about (queue_size + sessions) service times")
     decode_threads: int = Field(CPU_COUNT, ge=1, description="threads decoding and preparing images")
     warmup_runs: int = Field(3, ge=0, description="inference runs per session and batch size at start")
+
+    # Interpreter (applied by service.__main__.main; see docs/SERVICE.md for the measurements)
+    event_loop: Literal["uvloop", "asyncio"] = Field(
+        "uvloop", description="event loop of both front ends: uvloop (faster) or the standard asyncio loop")
+    gil_switch_interval_ms: float = Field(
+        1.0, gt=0, description="how long a thread may hold the GIL while another waits (Python's default: 5); "
+        "shorter lets the event loop answer, e.g. reject, while workers run numpy")
 
     # gRPC
     grpc_keepalive_time_ms: int = Field(20_000, gt=0)

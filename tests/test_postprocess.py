@@ -77,3 +77,28 @@ def test_grasps_to_json_fields_and_corner_order():
         assert np.linalg.norm(c[2] - c[1]) == pytest.approx(rect[3])
     assert [r["score"] for r in records] == pytest.approx([0.9, 0.4])
     assert grasps_to_json(np.zeros((0, 5)), np.zeros(0)) == []
+
+
+def _reference_nms(rects: np.ndarray, scores: np.ndarray, threshold: float, max_out: int) -> list[int]:
+    """Textbook greedy NMS over the full pairwise IoU matrix."""
+    n = len(rects)
+    iou = rect_iou(np.repeat(rects, n, axis=0), np.tile(rects, (n, 1))).reshape(n, n) if n else np.zeros((0, 0))
+    keep: list[int] = []
+    for i in np.argsort(-scores, kind="stable"):
+        if len(keep) < max_out and all(iou[i, k] <= threshold for k in keep):
+            keep.append(int(i))
+    return keep
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_rotated_nms_equals_textbook_greedy_nms(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 60))
+    # clustered candidates, as a grasp map gives them, so that many pairs overlap
+    centres = rng.uniform(0, 100, (3, 2))[rng.integers(0, 3, n)] + rng.normal(0, 6, (n, 2))
+    rects = np.column_stack([centres, rng.uniform(5, 40, (n, 2)), rng.uniform(-2, 2, n)])
+    scores = rng.random(n)
+    for max_out in (1, 5, 100):
+        for threshold in (0.1, 0.3, 0.7):
+            assert rotated_nms(rects, scores, threshold, max_out).tolist() == _reference_nms(
+                rects, scores, threshold, max_out)

@@ -89,7 +89,7 @@ def wait_ready(url: str, alive: Callable[[], bool], timeout_s: float = START_TIM
 def running(settings: Settings) -> Iterator[Running]:
     """Start a real service (HTTP + gRPC on loopback) and wait until it is ready; stop it after."""
     service = Service(settings)
-    thread = threading.Thread(target=asyncio.run, args=(service.run(handle_signals=False),), daemon=True,
+    thread = threading.Thread(target=service.serve, args=(False,), daemon=True,
                               name="service-under-test")
     thread.start()
     assert service.listening.wait(START_TIMEOUT_S), "the service did not start listening"

@@ -354,7 +354,7 @@ def test_not_ready_while_loading_is_503(slow_models_dir):
     # A long warm-up (about 1 s here) keeps the service loading while we look.
     settings = make_settings(slow_models_dir, sessions=1, warmup_runs=12)
     service = Service(settings)
-    thread = threading.Thread(target=asyncio.run, args=(service.run(handle_signals=False),), daemon=True)
+    thread = threading.Thread(target=service.serve, args=(False,), daemon=True)
     thread.start()
     try:
         assert service.listening.wait(30)

@@ -170,3 +170,16 @@ def test_port_in_use_exits_with_a_clear_message(models_dir):
                              capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert "cannot serve" in out.stderr and "in use" in out.stderr
+
+
+@pytest.mark.parametrize(("loop", "module"), [("uvloop", "uvloop"), ("asyncio", "asyncio")])
+def test_event_loop_and_gil_switch_interval_come_from_the_settings(models_dir, loop, module):
+    proc = ServiceProcess(models_dir, GRASP_EVENT_LOOP=loop, GRASP_GIL_SWITCH_INTERVAL_MS="2.5")
+    try:
+        m = proc.wait_for(r"event loop ([\w.]+); GIL switch interval ([\d.]+) ms")
+        assert m.group(1).startswith(module) and float(m.group(2)) == pytest.approx(2.5)
+        wait_ready(proc.url, lambda: proc.proc.poll() is None)
+        assert _post(proc.url, encode(camera_frame())) == 200
+    finally:
+        proc.proc.send_signal(signal.SIGTERM)
+        assert proc.finish(60) == 0

@@ -133,7 +133,7 @@ def test_same_answer_as_computed_here(http, object_models):
     scores = np.array([g["score"] for g in ref])
     dets = Detections(BOXES.astype(float) * 2, SCORES.max(1).astype(float), SCORES.argmax(1), tuple(CLASSES))
     want = select_object_grasps(dets, rects, scores, "hammer", "nearest_centroid").to_json()["grasps"][:5]
-    got = _post(http, object="pliers", rule="nearest_centroid").json()["grasps"]
+    got = _post(http, object="hammer", rule="nearest_centroid").json()["grasps"]
     assert len(got) == len(want)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g["center"], w["center"], atol=0.05)
