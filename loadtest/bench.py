@@ -21,7 +21,8 @@ Usage (from any directory)::
 
     python loadtest/bench.py --baseline-checkpoint runs/multigrasp/best.pt --out runs/bench/service.json
 
-The client runs on the same machine as the server and takes CPU from it.
+The client runs on the same machine as the server and takes CPU from it; HTTP goes through the lean
+``rawhttp`` client (about a third of httpx's CPU per request), and the report gives both processes' CPU.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from pathlib import Path
 import grpc
 import httpx
 import numpy as np
+import rawhttp
 from PIL import Image
 from prometheus_client.parser import text_string_to_metric_families
 
@@ -62,6 +64,8 @@ START_TIMEOUT_S = 120.0
 KNEE_FRACTION = 0.95
 OVERLOAD_FACTOR = 2.0
 WARMUP_REQUESTS = 20
+JPEG = "image/jpeg"
+OPEN_LOOP_CONNECTIONS = 512
 MS = 1000.0
 PERCENTILES = (50, 90, 95, 99)
 UTIME_FIELD, STIME_FIELD = 11, 12  # in /proc/PID/stat after the ")" of the command name
@@ -245,15 +249,13 @@ def stream_run(target: str, frames: list[bytes], fps: float, seconds: float, mod
 
 
 async def closed_loop(url: str, frames: list[bytes], concurrency: int, seconds: float, pid: int) -> dict:
-    limits = httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency)
-    headers = {"Content-Type": "image/jpeg"}
-    async with httpx.AsyncClient(base_url=url, limits=limits, timeout=60) as client:
-        await asyncio.gather(*[client.post("/grasps", content=frames[0], headers=headers)
-                               for _ in range(max(concurrency, 2))])
+    client = rawhttp.Client(url, concurrency)
+    try:
+        await asyncio.gather(*[client.post("/grasps", frames[0], JPEG) for _ in range(max(concurrency, 2))])
         lat: list[float] = []
         codes: Counter = Counter()
         before = request_buckets(url)
-        cpu0 = cpu_seconds(pid)
+        cpu0, client_cpu0 = cpu_seconds(pid), time.process_time()
         t0 = time.perf_counter()
         end = t0 + seconds
 
@@ -261,18 +263,20 @@ async def closed_loop(url: str, frames: list[bytes], concurrency: int, seconds: 
             i = k
             while time.perf_counter() < end:
                 t = time.perf_counter()
-                r = await client.post("/grasps", content=frames[i % len(frames)], headers=headers)
-                codes[r.status_code] += 1
-                if r.status_code == 200:
+                r = await client.post("/grasps", frames[i % len(frames)], JPEG)
+                codes[r.status] += 1
+                if r.status == 200:
                     lat.append(time.perf_counter() - t)
                 i += concurrency
 
         await asyncio.gather(*[worker(k) for k in range(concurrency)])
         elapsed = time.perf_counter() - t0
-        cpu = cpu_seconds(pid) - cpu0
+        cpu, client_cpu = cpu_seconds(pid) - cpu0, time.process_time() - client_cpu0
+    finally:
+        await client.aclose()
     return {"concurrency": concurrency, "seconds": round(elapsed, 2), "codes": dict(codes),
             "throughput_per_s": round(codes[200] / elapsed, 1), "latency": percentiles(lat),
-            "server_cpu": cpu_cost(cpu, codes[200]),
+            "server_cpu": cpu_cost(cpu, codes[200]), "client_cpu": cpu_cost(client_cpu, sum(codes.values())),
             "server_latency": server_quantiles(before, request_buckets(url), "/grasps", "200")}
 
 
@@ -288,38 +292,40 @@ def sweep(url: str, frames: list[bytes], levels: list[int], seconds: float, pid:
 
 async def open_loop(url: str, frames: list[bytes], rate: float, seconds: float) -> dict:
     n = int(rate * seconds)
-    limits = httpx.Limits(max_connections=512, max_keepalive_connections=512)
-    headers = {"Content-Type": "image/jpeg"}
+    client = rawhttp.Client(url, OPEN_LOOP_CONNECTIONS)
     accepted: list[float] = []
     rejected: list[float] = []
     codes: Counter = Counter()
     lag: list[float] = []
-    async with httpx.AsyncClient(base_url=url, limits=limits, timeout=60) as client:
-        await asyncio.gather(*[client.post("/grasps", content=frames[0], headers=headers)
-                               for _ in range(WARMUP_REQUESTS)])
+    try:
+        await asyncio.gather(*[client.post("/grasps", frames[0], JPEG) for _ in range(WARMUP_REQUESTS)])
         before = request_buckets(url)
         start = time.perf_counter() + 0.2
+        client_cpu0 = time.process_time()
 
         async def one(i: int) -> None:
             intended = start + i / rate
             await asyncio.sleep(max(0.0, intended - time.perf_counter()))
             lag.append(time.perf_counter() - intended)
             try:
-                r = await client.post("/grasps", content=frames[i % len(frames)], headers=headers)
-            except httpx.HTTPError as e:
+                r = await client.post("/grasps", frames[i % len(frames)], JPEG)
+            except (OSError, TimeoutError, rawhttp.ProtocolError) as e:
                 codes[type(e).__name__] += 1
                 return
-            codes[r.status_code] += 1
-            (accepted if r.status_code == 200 else rejected).append(time.perf_counter() - intended)
+            codes[r.status] += 1
+            (accepted if r.status == 200 else rejected).append(time.perf_counter() - intended)
 
         await asyncio.gather(*[one(i) for i in range(n)])
         elapsed = time.perf_counter() - start
+        client_cpu = time.process_time() - client_cpu0
+    finally:
+        await client.aclose()
     after = request_buckets(url)
     return {"offered_per_s": round(rate, 1), "seconds": round(elapsed, 2), "requests": n, "codes": dict(codes),
             "accepted_per_s": round(len(accepted) / elapsed, 1),
             "accepted_latency_from_intended_send": percentiles(accepted),
             "rejected_latency_from_intended_send": percentiles(rejected),
-            "client_send_lag": percentiles(lag),
+            "client_send_lag": percentiles(lag), "client_cpu": cpu_cost(client_cpu, n),
             "server_accepted": server_quantiles(before, after, "/grasps", "200"),
             "server_rejected": server_quantiles(before, after, "/grasps", "429")}
 
@@ -475,7 +481,8 @@ def summary(report: dict) -> str:
             lines.append(f"[{engine}] c={r['concurrency']:>2}: {r['throughput_per_s']:6.1f}/s  p50 {lat.get('p50_ms')} "
                          f"p95 {lat.get('p95_ms')} p99 {lat.get('p99_ms')} ms (server p99 "
                          f"{r['server_latency'].get('p99_ms')} ms)  codes {r['codes']}  server CPU "
-                         f"{r['server_cpu']['cpu_ms_per_request']} ms/req")
+                         f"{r['server_cpu']['cpu_ms_per_request']} ms/req, client CPU "
+                         f"{r['client_cpu']['cpu_ms_per_request']} ms/req")
         lines.append(f"[{engine}] knee at c={sw['knee']['concurrency']}: {sw['knee']['throughput_per_s']}/s")
     s = report["stream"]
     lat = s["latency_from_intended_send"]
@@ -486,7 +493,8 @@ def summary(report: dict) -> str:
     lines.append(f"overload {o['offered_per_s']}/s: accepted {o['accepted_per_s']}/s p99 "
                  f"{o['accepted_latency_from_intended_send'].get('p99_ms')} ms; rejected p99 "
                  f"{o['rejected_latency_from_intended_send'].get('p99_ms')} ms; codes {o['codes']}; "
-                 f"client send lag p99 {o['client_send_lag'].get('p99_ms')} ms; server-side p99 accepted "
+                 f"client send lag p99 {o['client_send_lag'].get('p99_ms')} ms, client CPU "
+                 f"{o['client_cpu']['cpu_ms_per_request']} ms/req; server-side p99 accepted "
                  f"{o['server_accepted'].get('p99_ms')} ms, rejected {o['server_rejected'].get('p99_ms')} ms")
     b = report["baseline"]
     lines.append(f"baseline: {b}" if isinstance(b, str) else

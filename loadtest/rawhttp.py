@@ -1,0 +1,91 @@
+"""A minimal HTTP/1.1 keep-alive client for the load generators: POST a body, read the response.
+
+httpx costs about 3 ms of CPU per request on this machine, a fifth of the server's own cost, on the
+same two cores; in an open-loop run at 200 requests/s it fell a second behind its send schedule.
+This client does only what a benchmark needs (Content-Length bodies, keep-alive, no TLS, no
+redirects, no chunked encoding), like ``wrk`` does, so the load generator stays out of the figures.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass
+from urllib.parse import urlsplit
+
+HEADER_END = b"\r\n\r\n"
+MAX_HEADER_BYTES = 64 * 1024
+
+
+class ProtocolError(Exception):
+    """The server's answer is not an HTTP/1.1 response this client can read."""
+
+
+@dataclass
+class Response:
+    status: int
+    headers: dict[str, str]
+    body: bytes
+
+
+class _Connection:
+    def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.reader, self.writer = reader, writer
+
+    async def request(self, head: bytes, body: bytes) -> tuple[Response, bool]:
+        """One request; returns the response and whether the connection may be reused."""
+        self.writer.write(head + body)
+        raw = await self.reader.readuntil(HEADER_END)
+        lines = raw[: -len(HEADER_END)].decode("latin-1").split("\r\n")
+        parts = lines[0].split(" ", 2)
+        if len(parts) < 2 or not parts[0].startswith("HTTP/1.") or not parts[1].isdigit():
+            raise ProtocolError(f"bad status line {lines[0]!r}")
+        headers = {}
+        for line in lines[1:]:
+            name, _, value = line.partition(":")
+            headers[name.strip().lower()] = value.strip()
+        if "content-length" not in headers:
+            raise ProtocolError("response without Content-Length")
+        payload = await self.reader.readexactly(int(headers["content-length"]))
+        return Response(int(parts[1]), headers, payload), headers.get("connection", "").lower() != "close"
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class Client:
+    """POSTs to one ``http://host:port`` over up to ``max_connections`` reused connections."""
+
+    def __init__(self, base_url: str, max_connections: int) -> None:
+        url = urlsplit(base_url)
+        if url.scheme != "http" or not url.hostname:
+            raise ValueError(f"expected http://host:port, got {base_url!r}")
+        self.host, self.port = url.hostname, url.port or 80
+        self._idle: list[_Connection] = []
+        self._slots = asyncio.Semaphore(max_connections)
+
+    async def post(self, path: str, body: bytes, content_type: str, timeout_s: float = 60.0) -> Response:
+        """POST ``body``; raises OSError, ProtocolError or TimeoutError on failure."""
+        head = (f"POST {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\nContent-Type: {content_type}\r\n"
+                f"Content-Length: {len(body)}\r\n\r\n").encode("latin-1")
+        async with self._slots:
+            conn = self._idle.pop() if self._idle else _Connection(
+                *await asyncio.open_connection(self.host, self.port, limit=MAX_HEADER_BYTES))
+            try:
+                async with asyncio.timeout(timeout_s):
+                    response, reusable = await conn.request(head, body)
+            except (OSError, ProtocolError, TimeoutError, asyncio.IncompleteReadError,
+                    asyncio.LimitOverrunError) as e:
+                conn.close()
+                if isinstance(e, asyncio.IncompleteReadError | asyncio.LimitOverrunError):
+                    raise ProtocolError(f"connection ended mid-response: {e}") from None
+                raise
+            if reusable:
+                self._idle.append(conn)
+            else:
+                conn.close()
+            return response
+
+    async def aclose(self) -> None:
+        for conn in self._idle:
+            conn.close()
+        self._idle.clear()

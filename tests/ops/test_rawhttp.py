@@ -1,0 +1,78 @@
+"""loadtest/rawhttp.py, the benchmark's lean HTTP client: against the real service and against broken servers."""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import json
+import sys
+
+import httpx
+import pytest
+from ops_testlib import REPO, ServiceProcess, camera_jpeg
+
+_spec = importlib.util.spec_from_file_location("rawhttp", REPO / "loadtest" / "rawhttp.py")
+assert _spec is not None and _spec.loader is not None
+rawhttp = importlib.util.module_from_spec(_spec)
+sys.modules["rawhttp"] = rawhttp  # dataclasses look their module up there
+_spec.loader.exec_module(rawhttp)
+
+
+def test_same_answer_as_httpx_and_connections_are_reused(ops_service: ServiceProcess):
+    image = camera_jpeg(seed=3)
+    want = httpx.post(f"{ops_service.url}/grasps", content=image, headers={"Content-Type": "image/jpeg"},
+                      timeout=60).json()
+
+    async def scenario() -> tuple[list, int, list]:
+        client = rawhttp.Client(ops_service.url, max_connections=2)
+        try:
+            answers = [await client.post("/grasps", image, "image/jpeg") for _ in range(3)]
+            idle = len(client._idle)
+            bad = await client.post("/grasps", b"hello", "text/plain")
+            after = await client.post("/grasps", image, "image/jpeg")  # the error left the connection usable
+            return answers, idle, [bad, after]
+        finally:
+            await client.aclose()
+
+    answers, idle, (bad, after) = asyncio.run(scenario())
+    assert [a.status for a in answers] == [200, 200, 200] and idle == 1  # three sequential posts, one connection
+    for a in answers:
+        got = json.loads(a.body)
+        assert len(got["grasps"]) == len(want["grasps"]) > 0
+        for g, w in zip(got["grasps"], want["grasps"], strict=True):
+            assert g["center"] == pytest.approx(w["center"]) and g["score"] == pytest.approx(w["score"])
+    assert bad.status == 415 and "text/plain" in json.loads(bad.body)["error"]["message"]
+    assert after.status == 200
+
+
+async def _serve_once(reply: bytes) -> tuple[asyncio.Server, str]:
+    async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        await reader.readuntil(b"\r\n\r\n")
+        writer.write(reply)
+        await writer.drain()
+        writer.close()
+
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    return server, f"http://127.0.0.1:{server.sockets[0].getsockname()[1]}"
+
+
+@pytest.mark.parametrize(("reply", "words"), [
+    (b"SSH-2.0-OpenSSH\r\n\r\n", "bad status line"),
+    (b"HTTP/1.1 200 OK\r\nContent-Type: text/plain\r\n\r\nhi", "without Content-Length"),
+    (b"HTTP/1.1 200 OK\r\nContent-Length: 100\r\n\r\nshort", "mid-response"),
+])
+def test_a_broken_server_is_a_protocol_error(reply, words):
+    async def scenario() -> str:
+        server, url = await _serve_once(reply)
+        async with server:
+            client = rawhttp.Client(url, max_connections=1)
+            with pytest.raises(rawhttp.ProtocolError) as e:
+                await client.post("/grasps", b"x", "image/jpeg", timeout_s=10)
+            return str(e.value)
+
+    assert words in asyncio.run(scenario())
+
+
+def test_only_plain_http_urls():
+    with pytest.raises(ValueError, match="http://host:port"):
+        rawhttp.Client("https://example.org", 1)
