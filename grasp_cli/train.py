@@ -15,6 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     d = TrainConfig()
     p.add_argument("--model", dest="arch", choices=["multigrasp", "singlegrasp"], default=d.arch)
     p.add_argument("--data", nargs="+", default=d.data, help="dataset root(s)")
+    p.add_argument("--data-repeat", nargs="+", type=int, default=d.data_repeat,
+                   help="training copies of each root per epoch, one count per --data root (oversample a small one)")
     p.add_argument("--format", dest="data_format", choices=["cornell", "jacquard"], default=d.data_format)
     p.add_argument("--split", choices=["object", "image"], default=d.split)
     p.add_argument("--val-fraction", type=float, default=d.val_fraction)

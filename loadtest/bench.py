@@ -8,7 +8,8 @@ a. one gRPC ``DetectStream`` at ``--stream-fps`` (40) of 640x480 JPEG frames for
 b. ``POST /grasps`` with 640x480 JPEG frames at the default scale, closed loop at
    each ``--concurrency`` (1..16): throughput and p50/p95/p99; the knee is the
    lowest concurrency reaching 95 % of the best throughput; once per engine
-   configuration in ``--engines`` (parallel sessions vs micro-batching);
+   configuration in ``--engines`` (parallel sessions vs micro-batching); (a), (c)
+   and the ratio in (d) then run on the service's default one (``parallel``);
 c. 2x overload: open-loop arrivals at twice the knee throughput; latency of
    accepted and of rejected (429) requests from their intended send time;
 d. with ``--baseline-checkpoint CKPT``: the naive baseline, one image at a time,
@@ -70,6 +71,7 @@ MS = 1000.0
 PERCENTILES = (50, 90, 95, 99)
 UTIME_FIELD, STIME_FIELD = 11, 12  # in /proc/PID/stat after the ")" of the command name
 # Engine configurations compared in (b); the service default is the one docs/SERVICE.md picks.
+DEFAULT_ENGINE = "parallel"
 ENGINES = {
     "parallel": {"GRASP_SESSIONS": "2", "GRASP_INTRA_OP_THREADS": "1", "GRASP_MAX_BATCH": "1",
                  "GRASP_MAX_WAIT_MS": "0"},
@@ -447,22 +449,24 @@ def run(args: Args) -> dict:
                                                  server.proc.pid)
             finally:
                 server.stop()
-        best_engine = max(report["sweeps"], key=lambda e: report["sweeps"][e]["knee"]["throughput_per_s"])
-        report["best_engine"] = best_engine
-        server = Server(models_dir, {**ENGINES[best_engine], "GRASP_DEFAULT_MODEL": model})
+        report["best_engine"] = max(report["sweeps"], key=lambda e: report["sweeps"][e]["knee"]["throughput_per_s"])
+        # (a), (c) and the ratio use the service's default configuration: what a user runs
+        load_engine = report["load_engine"] = DEFAULT_ENGINE if DEFAULT_ENGINE in report["sweeps"] else \
+            report["best_engine"]
+        server = Server(models_dir, {**ENGINES[load_engine], "GRASP_DEFAULT_MODEL": model})
         try:
-            print(f"[{best_engine}] gRPC stream {args.stream_fps} FPS x {args.stream_seconds} s ...", flush=True)
+            print(f"[{load_engine}] gRPC stream {args.stream_fps} FPS x {args.stream_seconds} s ...", flush=True)
             report["stream"] = stream_run(server.grpc_target, frames, args.stream_fps, args.stream_seconds, model,
                                           server.proc.pid)
-            rate = OVERLOAD_FACTOR * report["sweeps"][best_engine]["knee"]["throughput_per_s"]
-            print(f"[{best_engine}] overload {rate:.0f}/s x {args.overload_seconds} s ...", flush=True)
+            rate = OVERLOAD_FACTOR * report["sweeps"][load_engine]["knee"]["throughput_per_s"]
+            print(f"[{load_engine}] overload {rate:.0f}/s x {args.overload_seconds} s ...", flush=True)
             report["overload"] = asyncio.run(open_loop(server.url, frames, rate, args.overload_seconds))
         finally:
             server.stop()
         if args.baseline_checkpoint:
             print(f"torch eager baseline x {args.baseline_seconds} s ...", flush=True)
             base = torch_baseline(args.baseline_checkpoint, frames, args.baseline_seconds)
-            knee = report["sweeps"][best_engine]["knee"]
+            knee = report["sweeps"][load_engine]["knee"]
             base["service_throughput_ratio"] = round(knee["throughput_per_s"] / base["throughput_per_s"], 2)
             service_cpu = knee["server_cpu"]["cpu_ms_per_request"]
             if service_cpu:  # CPU per image: comparable even when other jobs share the machine

@@ -20,6 +20,10 @@ class ProtocolError(Exception):
     """The server's answer is not an HTTP/1.1 response this client can read."""
 
 
+class _StaleConnection(Exception):
+    """The connection ended before any byte of the answer (a kept-alive one the server closed)."""
+
+
 @dataclass
 class Response:
     status: int
@@ -64,26 +68,43 @@ class Client:
         self._slots = asyncio.Semaphore(max_connections)
 
     async def post(self, path: str, body: bytes, content_type: str, timeout_s: float = 60.0) -> Response:
-        """POST ``body``; raises OSError, ProtocolError or TimeoutError on failure."""
+        """POST ``body``; raises OSError, ProtocolError or TimeoutError on failure.
+
+        A kept-alive connection the server closed while idle fails before any byte of the answer
+        arrives; that request is sent once more on a new connection, as browsers and httpx do.
+        """
         head = (f"POST {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\nContent-Type: {content_type}\r\n"
                 f"Content-Length: {len(body)}\r\n\r\n").encode("latin-1")
         async with self._slots:
-            conn = self._idle.pop() if self._idle else _Connection(
-                *await asyncio.open_connection(self.host, self.port, limit=MAX_HEADER_BYTES))
-            try:
-                async with asyncio.timeout(timeout_s):
-                    response, reusable = await conn.request(head, body)
-            except (OSError, ProtocolError, TimeoutError, asyncio.IncompleteReadError,
-                    asyncio.LimitOverrunError) as e:
-                conn.close()
-                if isinstance(e, asyncio.IncompleteReadError | asyncio.LimitOverrunError):
-                    raise ProtocolError(f"connection ended mid-response: {e}") from None
-                raise
-            if reusable:
-                self._idle.append(conn)
-            else:
-                conn.close()
-            return response
+            async with asyncio.timeout(timeout_s):
+                while self._idle:
+                    conn = self._idle.pop()
+                    try:
+                        return await self._exchange(conn, head, body)
+                    except _StaleConnection:
+                        continue
+                conn = _Connection(*await asyncio.open_connection(self.host, self.port, limit=MAX_HEADER_BYTES))
+                try:
+                    return await self._exchange(conn, head, body)
+                except _StaleConnection as e:
+                    raise ProtocolError(f"the server closed the connection without answering: {e}") from None
+
+    async def _exchange(self, conn: _Connection, head: bytes, body: bytes) -> Response:
+        try:
+            response, reusable = await conn.request(head, body)
+        except BaseException as e:
+            conn.close()
+            if isinstance(e, ConnectionResetError | BrokenPipeError) or (
+                    isinstance(e, asyncio.IncompleteReadError) and not e.partial):
+                raise _StaleConnection(str(e)) from None
+            if isinstance(e, asyncio.IncompleteReadError | asyncio.LimitOverrunError):
+                raise ProtocolError(f"connection ended mid-response: {e}") from None
+            raise
+        if reusable:
+            self._idle.append(conn)
+        else:
+            conn.close()
+        return response
 
     async def aclose(self) -> None:
         for conn in self._idle:

@@ -40,6 +40,7 @@ class TrainConfig:
 
     arch: str = "multigrasp"
     data: list[str] = field(default_factory=lambda: ["../shared/data/cornell-crops"])
+    data_repeat: list[int] = field(default_factory=list)  # training copies per root per epoch; [] = 1 each
     data_format: str = "cornell"
     split: str = "object"
     val_fraction: float = 0.2
@@ -71,13 +72,17 @@ def _distributed() -> tuple[int, int]:
 
 
 def _load_splits(cfg: TrainConfig, size: int) -> tuple[CachedSamples, CachedSamples]:
+    """Training and validation samples of every root; a root's training samples repeated ``data_repeat`` times."""
+    repeats = cfg.data_repeat or [1] * len(cfg.data)
+    if len(repeats) != len(cfg.data) or min(repeats) < 1:
+        raise ValueError(f"data_repeat needs one count >= 1 per data root ({len(cfg.data)}), got {repeats}")
     train_parts, val_parts = [], []
-    for root in cfg.data:
+    for root, repeat in zip(cfg.data, repeats, strict=True):
         ds = open_dataset(root, cfg.data_format)
         tr, va = split_indices(ds.group_ids, cfg.split, cfg.val_fraction, cfg.seed)
         if cfg.max_samples:
             tr, va = tr[: cfg.max_samples], va[: cfg.max_samples]
-        train_parts.append(CachedSamples(ds, tr, size))
+        train_parts.append(CachedSamples(ds, tr, size).repeated(repeat))
         val_parts.append(CachedSamples(ds, va, size))
     return _merge(train_parts), _merge(val_parts)
 

@@ -76,3 +76,42 @@ def test_a_broken_server_is_a_protocol_error(reply, words):
 def test_only_plain_http_urls():
     with pytest.raises(ValueError, match="http://host:port"):
         rawhttp.Client("https://example.org", 1)
+
+
+def test_a_kept_alive_connection_closed_by_the_server_is_retried_once_on_a_new_one():
+    ok = b"HTTP/1.1 200 OK\r\nContent-Length: 2\r\n\r\nok"
+    connections = []
+
+    async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        connections.append(writer)
+        await reader.readuntil(b"\r\n\r\n")
+        writer.write(ok)  # keep-alive by HTTP/1.1 default, then closed anyway (an idle timeout)
+        await writer.drain()
+        writer.close()
+
+    async def scenario() -> list[int]:
+        server = await asyncio.start_server(handle, "127.0.0.1", 0)
+        async with server:
+            client = rawhttp.Client(f"http://127.0.0.1:{server.sockets[0].getsockname()[1]}", 1)
+            first = await client.post("/grasps", b"x", "image/jpeg", timeout_s=10)
+            await asyncio.sleep(0.2)  # the close reaches the client's idle connection
+            second = await client.post("/grasps", b"x", "image/jpeg", timeout_s=10)
+            await client.aclose()
+            return [first.status, second.status]
+
+    assert asyncio.run(scenario()) == [200, 200] and len(connections) == 2
+
+
+def test_a_new_connection_closed_without_an_answer_is_an_error():
+    async def scenario() -> str:
+        async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            writer.close()
+
+        server = await asyncio.start_server(handle, "127.0.0.1", 0)
+        async with server:
+            client = rawhttp.Client(f"http://127.0.0.1:{server.sockets[0].getsockname()[1]}", 1)
+            with pytest.raises(rawhttp.ProtocolError) as e:
+                await client.post("/grasps", b"x", "image/jpeg", timeout_s=10)
+            return str(e.value)
+
+    assert "without answering" in asyncio.run(scenario())

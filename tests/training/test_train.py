@@ -83,3 +83,18 @@ def test_init_fine_tunes_from_a_checkpoint_and_refuses_another_arch(tmp_path):
     wrong = _cfg(tmp_path / "c", "singlegrasp", init=str(tmp_path / "a" / "best.pt"))
     with pytest.raises(ValueError, match="multigrasp checkpoint"):
         train(wrong)
+
+
+@needs_cornell
+def test_data_repeat_oversamples_one_root_and_is_checked(tmp_path):
+    from grasp.training.train import _load_splits
+
+    cfg = _cfg(tmp_path, "multigrasp", data_repeat=[3])
+    once, _ = _load_splits(_cfg(tmp_path, "multigrasp"), 224)
+    thrice, val = _load_splits(cfg, 224)
+    assert len(thrice) == 3 * len(once) > 0 and thrice.ids == once.ids * 3
+    assert thrice.images[0] is thrice.images[len(once)]  # shared, not copied
+    assert len(val) == len(_load_splits(_cfg(tmp_path, "multigrasp"), 224)[1])  # validation is not repeated
+    for bad in ([0], [1, 2]):
+        with pytest.raises(ValueError, match="data_repeat"):
+            _load_splits(_cfg(tmp_path, "multigrasp", data_repeat=bad), 224)
