@@ -48,9 +48,11 @@ def test_repository_of_a_shipped_model(shipped: list[Path], tmp_path: Path, inde
     options = TritonOptions(max_batch_size=16, preferred_batch_sizes=(4, 8, 16, 64), max_queue_delay_us=500)
     written = write_triton_repository(src, tmp_path / "repo", options)
     model_dir = tmp_path / "repo" / meta["model_name"]
-    assert written.path == model_dir and written.version == 1  # "0-untrained" is no Triton version number
-    assert sorted(p.name for p in model_dir.iterdir()) == ["1", CONFIG_FILE]
-    assert (model_dir / "1" / MODEL_FILE).read_bytes() == src.read_bytes()
+    version = meta["model_version"]
+    want = int(version) if version.isdigit() and int(version) > 0 else 1  # "0-untrained" is no Triton version
+    assert written.path == model_dir and written.version == want
+    assert sorted(p.name for p in model_dir.iterdir()) == [str(want), CONFIG_FILE]
+    assert (model_dir / str(want) / MODEL_FILE).read_bytes() == src.read_bytes()
     cfg = parse_config(model_dir / CONFIG_FILE)
     assert cfg.name == meta["model_name"] and cfg.platform == "onnxruntime_onnx"
     assert cfg.max_batch_size == 16
@@ -61,7 +63,7 @@ def test_repository_of_a_shipped_model(shipped: list[Path], tmp_path: Path, inde
     (inp,) = cfg.input
     assert (inp.name, inp.data_type, list(inp.dims)) == ("image", model_config_pb2.TYPE_FP32, [3, size, size])
     # The dims the config promises hold for a full batch run by onnxruntime.
-    out = run_model(model_dir / "1" / MODEL_FILE, cfg.max_batch_size)
+    out = run_model(model_dir / str(want) / MODEL_FILE, cfg.max_batch_size)
     assert {o.name: [cfg.max_batch_size, *o.dims] for o in cfg.output} == \
         {k: list(v.shape) for k, v in out.items()}
     assert all(o.data_type == model_config_pb2.TYPE_FP32 for o in cfg.output)

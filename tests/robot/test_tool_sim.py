@@ -84,11 +84,11 @@ def test_a_tool_the_simulation_cannot_build_is_refused(fake_service, caplog):
     not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
     reason="needs models/objdet.onnx and the serve extra",
 )
-def test_fetch_the_pliers_with_the_real_service(service_target, tmp_path):  # noqa: F811
+def test_fetch_the_hammer_with_the_real_service(service_target, tmp_path):  # noqa: F811
     report = tmp_path / "report.json"
     out = subprocess.run(
         [sys.executable, "-m", "robot.cli", "pick", "--sim", "--config", SIM_YAML, "--service", service_target,
-         "--say", "give me the pliers", "--trials", "4", "--absent", "0.25", "--seed", "0", "--report", str(report)],
+         "--say", "give me the hammer", "--trials", "4", "--absent", "0.25", "--seed", "0", "--report", str(report)],
         capture_output=True,
         text=True,
         timeout=RUN_TIMEOUT_S,
@@ -96,17 +96,17 @@ def test_fetch_the_pliers_with_the_real_service(service_target, tmp_path):  # no
     assert out.returncode == 0, out.stderr[-3000:]
     summary = json.loads(out.stdout)
     assert json.loads(report.read_text()) == summary
-    assert summary["object"] == "pliers" and summary["trials"] == 4 and summary["model_version"]
+    assert summary["object"] == "hammer" and summary["trials"] == 4 and summary["model_version"]
     records = summary["records"]
     assert {r["scene"] for r in records} <= set(range(100_000, 101_000))  # held-out tool scenes
     delivered = [r for r in records if r["outcome"] == "delivered"]
-    assert delivered, records  # this seed's run hands over the pliers at least once
+    assert delivered, records  # this seed's run hands over the hammer at least once
     for r in records:
-        assert r["present"] == ("pliers" in r["on_table"])
+        assert r["present"] == ("hammer" in r["on_table"])
         if r["outcome"] == "delivered":
-            assert r["present"] and "pliers" in r["lifted"] and r["moved"]
+            assert r["present"] and "hammer" in r["lifted"] and r["moved"]
         if r["outcome"] == "wrong_object":
-            assert "pliers" not in r["lifted"]
+            assert "hammer" not in r["lifted"]
         if r["outcome"] == "not_found":
             assert not r["moved"] and not r["lifted"]
     absent = [r for r in records if not r["present"]]
