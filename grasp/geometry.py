@@ -92,8 +92,13 @@ def rect_area(rects: np.ndarray) -> np.ndarray:
 
 def polygon_area(points: np.ndarray) -> np.ndarray:
     """Shoelace area (...,) of closed polygons given as ordered vertices (..., K, 2)."""
-    x, y = points[..., 0], points[..., 1]
-    return 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=-1) - np.roll(x, -1, axis=-1) * y, axis=-1))
+    return _shoelace(points[..., 0], points[..., 1])
+
+
+def _shoelace(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Area (...,) of closed polygons with ordered vertex coordinates x, y (..., K)."""
+    nxt = np.roll(np.arange(x.shape[-1]), -1)
+    return 0.5 * np.abs((x * y[..., nxt] - x[..., nxt] * y).sum(-1))
 
 
 def _corners_in_frame(r: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,9 +125,7 @@ def _convex_hull_area(x: np.ndarray, y: np.ndarray, valid: np.ndarray) -> np.nda
     last = np.maximum(count - 1, 0)[:, None]
     order = np.where(np.arange(x.shape[1])[None, :] <= last, order, order[rows, last])
     dx, dy = dx[rows, order], dy[rows, order]
-    nxt = np.roll(np.arange(x.shape[1]), -1)
-    area = 0.5 * np.abs((dx * dy[:, nxt] - dx[:, nxt] * dy).sum(1))
-    return np.where(count >= 3, area, 0.0)
+    return np.where(count >= 3, _shoelace(dx, dy), 0.0)
 
 
 def rect_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from robot.calibration import Calibration
 from robot.detections import Detections
-from robot.pick import PickError, execute_pick, plan_pick
+from robot.pick import PickError, PickReport, execute_pick, plan_pick
 from robot.pose import PoseError, grasp_to_pose
 from robot.safety import SafetyError, check_pose
-from robot.selection import SelectionRule, select_grasp
+from robot.selection import Selected, SelectionRule, select_grasp
 from robot.simulation import HELD_OUT, SimBaxter, SimWorld
-from robot.sources import CallableSource
+from robot.sources import CallableSource, CapturedFrame
 from robot.streaming import ServiceUnavailable
 
 __all__ = ["SimRunConfig", "run_sim_picks"]
@@ -32,6 +33,37 @@ class SimRunConfig:
     seed: int = 0
     objects: str = "held-out"  # or "cubes"
     use_depth: bool = True
+
+
+class PickFailed(Exception):
+    """A simulated pick stopped before the lift; ``stage`` is the record's outcome for it:
+    ``pose_error``, ``refused`` (safety check), ``no_ik`` or ``motion_failed``."""
+
+    def __init__(self, stage: str, reason: str) -> None:
+        super().__init__(reason)
+        self.stage = stage
+
+
+def attempt_pick(robot: SimBaxter, world: SimWorld, calib: Calibration, frame: CapturedFrame, det: Detections,
+                 sel: Selected, use_depth: bool, rec: dict, on_step: Callable[[str], None] | None = None
+                 ) -> PickReport:
+    """The selected grasp -> pose -> safety check -> IK plan -> execution (``rec["opening_m"]`` set on the way).
+
+    Raises :class:`PickFailed` naming the step that stopped it.
+    """
+    stage = "pose_error"
+    try:
+        pose = grasp_to_pose(sel.rect, calib, world.camera_pose(), depth=frame.depth if use_depth else None,
+                             score=sel.score, stamp_ns=frame.stamp_ns)
+        rec["opening_m"] = round(pose.opening, 4)
+        stage = "refused"
+        check_pose(pose, calib, age_s=det.age_s())
+        stage = "no_ik"
+        plan = plan_pick(robot, pose, calib)
+        stage = "motion_failed"
+        return execute_pick(robot, plan, on_step=on_step)
+    except (SafetyError, PickError, PoseError) as e:
+        raise PickFailed(stage, str(e)) from e
 
 
 def run_sim_picks(calib: Calibration, detect, cfg: SimRunConfig, rule: SelectionRule | None = None) -> dict:
@@ -76,30 +108,13 @@ def run_sim_picks(calib: Calibration, detect, cfg: SimRunConfig, rule: Selection
             else:
                 rec["score"] = round(sel.score, 4)
                 try:
-                    pose = grasp_to_pose(
-                        sel.rect,
-                        calib,
-                        world.camera_pose(),
-                        depth=frame.depth if cfg.use_depth else None,
-                        score=sel.score,
-                        stamp_ns=frame.stamp_ns,
-                    )
-                    rec["opening_m"] = round(pose.opening, 4)
-                    check_pose(pose, calib, age_s=det.age_s())
-                    stage = "no_ik"
-                    plan = plan_pick(robot, pose, calib)
-                    stage = "motion_failed"
-                    report = execute_pick(robot, plan)
+                    report = attempt_pick(robot, world, calib, frame, det, sel, cfg.use_depth, rec)
                     gain = world.object_height_gain(obj)
                     rec["lifted_m"] = round(gain, 4)
                     rec["success"] = bool(gain > LIFT_SUCCESS_FRACTION * calib.pick.lift_height)
                     rec["outcome"] = "lifted" if rec["success"] else ("dropped" if report.holding else "missed")
-                except SafetyError as e:
-                    rec["outcome"], rec["reason"] = "refused", str(e)
-                except PickError as e:
-                    rec["outcome"], rec["reason"] = stage, str(e)
-                except PoseError as e:
-                    rec["outcome"], rec["reason"] = "pose_error", str(e)
+                except PickFailed as e:
+                    rec["outcome"], rec["reason"] = e.stage, str(e)
             rec["seconds"] = round(time.monotonic() - t0, 2)
             LOG.info("trial %d: %s", i, rec)
             records.append(rec)

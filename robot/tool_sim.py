@@ -32,10 +32,8 @@ import pybullet as pb
 
 from robot.calibration import Calibration, TransformSpec
 from robot.detections import Detections
-from robot.pick import PickError, execute_pick, plan_pick
-from robot.pose import PoseError, grasp_to_pose
-from robot.safety import SafetyError, check_pose
 from robot.selection import SelectionRule, select_grasp
+from robot.sim_run import PickFailed, attempt_pick
 from robot.simulation import SimBaxter, SimObject, SimWorld, _stdout_to_stderr
 from robot.sources import CallableSource
 from robot.streaming import ServiceUnavailable
@@ -53,8 +51,6 @@ SETTLE_MAX_STEPS = 720  # 3 s of simulated time
 SETTLE_CHECK_EVERY = 12
 SETTLE_LINEAR = 0.005  # m/s
 SETTLE_ANGULAR = 0.05  # rad/s
-ROLLING_FRICTION = 0.0005  # sim.scene's values for distractors
-SPINNING_FRICTION = 0.001
 GRIPPER_DOWN = (0.0, 1.0, 0.0, 0.0)
 # Beside the table, out of the fixed camera's view, reachable by the left arm gripper-down.
 SIM_HANDOVER = TransformSpec(translation=(0.60, 0.62, 0.05), quaternion=GRIPPER_DOWN)
@@ -109,11 +105,12 @@ class _Client:
 
 def _build(world: SimWorld, spec) -> list[PlacedObject]:
     """Create the scene's objects on the cell's table (poses shifted from the sim table to the cell's)."""
+    from sim.scene import load_object
     from sim.spec import TABLE_Z
     from sim.tool_scenes import is_tool
     from sim.tools import build_tool
 
-    c = world.client
+    client = _Client(world.client)
     centre = world.table_centre()
     offset = np.array([centre[0], centre[1], world.table_top - TABLE_Z])
     placed = []
@@ -121,25 +118,10 @@ def _build(world: SimWorld, spec) -> list[PlacedObject]:
         pos = (np.asarray(o.position) + offset).tolist()
         if is_tool(o):
             shape = spec.tools[o.key]
-            uid = build_tool(_Client(c), shape, pos, o.orientation, o.mass, o.friction)
+            uid = build_tool(client, shape, pos, o.orientation, o.mass, o.friction)
             placed.append(PlacedObject(uid, shape.cls, f"tool:{shape.cls}"))
             continue
-        uid = pb.loadURDF(
-            o.ref.urdf, pos, list(o.orientation), globalScaling=o.scale, useMaximalCoordinates=True, physicsClientId=c
-        )
-        pb.changeVisualShape(uid, -1, rgbaColor=list(o.color), physicsClientId=c)
-        info = pb.getDynamicsInfo(uid, -1, physicsClientId=c)
-        inertia = (np.asarray(info[2]) * (o.mass / info[0])).tolist()
-        pb.changeDynamics(
-            uid,
-            -1,
-            mass=o.mass,
-            lateralFriction=o.friction,
-            localInertiaDiagonal=inertia,
-            rollingFriction=ROLLING_FRICTION,
-            spinningFriction=SPINNING_FRICTION,
-            physicsClientId=c,
-        )
+        uid = load_object(client, o, pos)
         placed.append(PlacedObject(uid, None, f"random_urdfs/{o.key}"))
     return placed
 
@@ -353,26 +335,11 @@ def _attempt(
         elif step == "handover":
             held.extend(_held(world, placed, lift))
 
-    stage = "pose_error"
     try:
-        pose = grasp_to_pose(
-            sel.rect,
-            calib,
-            world.camera_pose(),
-            depth=frame.depth if cfg.use_depth else None,
-            score=sel.score,
-            stamp_ns=frame.stamp_ns,
-        )
-        out["opening_m"] = round(pose.opening, 4)
-        stage = "refused"
-        check_pose(pose, calib, age_s=det.age_s())
-        stage = "no_ik"
-        plan = plan_pick(robot, pose, calib)
-        stage = "motion_failed"
-        report = execute_pick(robot, plan, on_step=look)
+        report = attempt_pick(robot, world, calib, frame, det, sel, cfg.use_depth, out, on_step=look)
         stage = "dropped" if report.holding else "missed"
-    except (SafetyError, PickError, PoseError) as e:
-        out["reason"] = str(e)
+    except PickFailed as e:
+        stage, out["reason"] = e.stage, str(e)
         if not held:
             held.extend(_held(world, placed, lift))
     names = [o.cls or o.name for o in held]

@@ -13,6 +13,7 @@ stable when picked objects leave the scene.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -52,6 +53,7 @@ __all__ = [
     "TableSpec",
     "World",
     "apply_noise",
+    "load_object",
     "make_scene",
 ]
 
@@ -71,6 +73,22 @@ SETTLE_ANGULAR = 0.05  # rad/s
 # Sensor noise shapes (the per-scene amounts are drawn in sim.randomise)
 HOLE_RADIUS_PX = (2, 7)
 EDGE_STEP = 0.01  # m: a depth step at least this large is an edge for dropout
+
+
+def load_object(p: BulletClient, o: ObjectSpec, position: Sequence[float], static: bool = False) -> int:
+    """Load one ``random_urdfs`` object of a scene at ``position``: its scale, colour, friction and,
+    unless ``static``, its mass (the URDF's inertia scaled to it); returns the body id."""
+    uid = p.loadURDF(o.ref.urdf, list(position), list(o.orientation), globalScaling=o.scale,
+                     useMaximalCoordinates=True, useFixedBase=static)
+    p.changeVisualShape(uid, -1, rgbaColor=list(o.color))
+    if static:
+        p.changeDynamics(uid, -1, lateralFriction=o.friction)
+        return uid
+    info = p.getDynamicsInfo(uid, -1)
+    inertia = (np.asarray(info[2]) * (o.mass / info[0])).tolist()
+    p.changeDynamics(uid, -1, mass=o.mass, lateralFriction=o.friction, localInertiaDiagonal=inertia,
+                     rollingFriction=ROLLING_FRICTION, spinningFriction=SPINNING_FRICTION)
+    return uid
 
 
 @dataclass
@@ -158,29 +176,7 @@ class World:
         self.object_uids = {}
         for o in spec.objects:
             static = o.index in fixed
-            uid = p.loadURDF(
-                o.ref.urdf,
-                list(o.position),
-                list(o.orientation),
-                globalScaling=o.scale,
-                useMaximalCoordinates=True,
-                useFixedBase=static,
-            )
-            p.changeVisualShape(uid, -1, rgbaColor=list(o.color))
-            if static:
-                p.changeDynamics(uid, -1, lateralFriction=o.friction)
-            else:
-                info = p.getDynamicsInfo(uid, -1)
-                inertia = (np.asarray(info[2]) * (o.mass / info[0])).tolist()
-                p.changeDynamics(
-                    uid,
-                    -1,
-                    mass=o.mass,
-                    lateralFriction=o.friction,
-                    localInertiaDiagonal=inertia,
-                    rollingFriction=ROLLING_FRICTION,
-                    spinningFriction=SPINNING_FRICTION,
-                )
+            uid = load_object(p, o, o.position, static)
             self.object_uids[o.index] = uid
         self.gripper = Gripper(p)
         self.spec = spec

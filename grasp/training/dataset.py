@@ -31,12 +31,10 @@ class CachedSamples:
     def __len__(self) -> int:
         return len(self.images)
 
-    def repeated(self, times: int) -> CachedSamples:
-        """These samples ``times`` over (the arrays are shared, not copied): oversampling a small root."""
-        if times != 1:
-            for name in ("images", "positives", "negatives", "ids"):
-                setattr(self, name, getattr(self, name) * times)
-        return self
+    def repeat(self, times: int) -> None:
+        """Hold these samples ``times`` over, in place (the arrays are shared, not copied): oversampling."""
+        for name in ("images", "positives", "negatives", "ids"):
+            setattr(self, name, getattr(self, name) * times)
 
 
 class GraspTrainingSet(Dataset):

@@ -82,7 +82,9 @@ def _load_splits(cfg: TrainConfig, size: int) -> tuple[CachedSamples, CachedSamp
         tr, va = split_indices(ds.group_ids, cfg.split, cfg.val_fraction, cfg.seed)
         if cfg.max_samples:
             tr, va = tr[: cfg.max_samples], va[: cfg.max_samples]
-        train_parts.append(CachedSamples(ds, tr, size).repeated(repeat))
+        train = CachedSamples(ds, tr, size)
+        train.repeat(repeat)
+        train_parts.append(train)
         val_parts.append(CachedSamples(ds, va, size))
     return _merge(train_parts), _merge(val_parts)
 
