@@ -26,6 +26,12 @@ from grasp.models import load_checkpoint
 
 OPSET = 17
 PARITY_ATOL = 1e-2  # pixels / score units; float32 kernels differ between torch and onnxruntime
+METADATA_KEYS = ("model_name", "model_version", "input_size", "object_scale", "mean", "std", "anchors", "config",
+                 "val_accuracy", "train_config", "checkpoint")
+
+
+class ExportError(RuntimeError):
+    """The exported file breaks the contract or disagrees with torch; the message says how."""
 
 
 class PredictContract(nn.Module):
@@ -70,12 +76,16 @@ def _metadata(ckpt: dict, model: nn.Module, version: str, checkpoint: Path) -> d
 
 
 def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
-                check_images: np.ndarray | None = None) -> ExportReport:
+                check_images: np.ndarray | None = None, atol: float = PARITY_ATOL) -> ExportReport:
     """Export ``checkpoint`` to ``out`` (opset 17, dynamic batch), check it, and compare with torch.
+
+    Raises :class:`ExportError` (and leaves no file at ``out``) when the written model breaks the
+    contract or onnxruntime and torch disagree by more than ``atol`` on ``check_images``, as timm's
+    exporter does.
 
     Args:
         check_images (ndarray[N, S, S, 3] uint8 | None): images for the parity check; random
-            images when None.
+            images when None (pass real ones: random pixels exercise the net far from its data).
     """
     checkpoint, out = Path(checkpoint), Path(out)
     model, ckpt = load_checkpoint(checkpoint)
@@ -97,8 +107,38 @@ def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
     onnx.save(proto, str(out))
     if check_images is None:
         check_images = np.random.default_rng(0).integers(0, 256, (4, size, size, 3), dtype=np.uint8)
-    diff = parity_check(model, out, check_images)
+    try:
+        check_contract(out, size)
+        diff = parity_check(model, out, check_images)
+        bad = {k: v for k, v in diff.items() if not v <= atol}
+        if bad:
+            raise ExportError(f"onnxruntime and torch disagree on {len(check_images)} images: max |diff| "
+                              + ", ".join(f"{k} {v:.3g}" for k, v in bad.items()) + f" > {atol:g}")
+    except Exception:
+        out.unlink(missing_ok=True)
+        raise
     return ExportReport(out, meta, diff, len(check_images))
+
+
+def check_contract(onnx_path: str | Path, size: int) -> None:
+    """Check the written file as the service will read it: input, outputs and their shapes, metadata."""
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    inputs = [(i.name, len(i.shape)) for i in session.get_inputs()]
+    outputs = [(o.name, len(o.shape)) for o in session.get_outputs()]
+    if inputs != [("image", 4)] or outputs != [("rects", 3), ("scores", 2)]:
+        raise ExportError(f"{onnx_path}: inputs {inputs} / outputs {outputs} are not the contract's "
+                          "image[N,3,S,S] -> rects[N,K,5], scores[N,K]")
+    meta = session.get_modelmeta().custom_metadata_map
+    missing = [k for k in METADATA_KEYS if k not in meta]
+    if missing:
+        raise ExportError(f"{onnx_path}: metadata lacks {missing}")
+    rects, scores = session.run(["rects", "scores"], {"image": np.zeros((2, 3, size, size), np.float32)})
+    if rects.shape[0] != 2 or rects.shape[2] != 5 or scores.shape != rects.shape[:2]:
+        raise ExportError(f"{onnx_path}: a batch of 2 gave rects {rects.shape} and scores {scores.shape}")
+    if not (np.isfinite(rects).all() and np.all((scores >= 0) & (scores <= 1))):
+        raise ExportError(f"{onnx_path}: non-finite rectangles or scores outside [0, 1] on a blank image")
 
 
 def parity_check(model: nn.Module, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:

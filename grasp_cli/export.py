@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 import numpy as np
 
@@ -16,6 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output .onnx file")
     p.add_argument("--version", default="1", help="model_version written into the metadata")
     p.add_argument("--data", default=None, help="Cornell-format root whose images drive the parity check")
+    p.add_argument("--atol", type=float, default=None,
+                   help="largest torch-vs-onnxruntime difference accepted (default: export.PARITY_ATOL)")
     p.add_argument("--triton", default=None, metavar="DIR",
                    help="also write an NVIDIA Triton model repository: DIR/<model_name>/config.pbtxt "
                         "(dynamic batching) and DIR/<model_name>/<version>/model.onnx")
@@ -24,6 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from export import export_onnx
+    from export.onnx_export import PARITY_ATOL, ExportError
 
     images = None
     if args.data:
@@ -32,7 +36,12 @@ def run(args: argparse.Namespace) -> int:
         ds = open_dataset(args.data)
         idx = np.linspace(0, len(ds) - 1, PARITY_IMAGES).astype(int)
         images = np.stack([ds[int(i)].image for i in idx])
-    report = export_onnx(args.checkpoint, args.out, args.version, images)
+    try:
+        report = export_onnx(args.checkpoint, args.out, args.version, images,
+                             PARITY_ATOL if args.atol is None else args.atol)
+    except ExportError as e:
+        print(f"grasp export: {e}", file=sys.stderr)
+        return 1
     out = report.to_dict()
     if args.triton:
         from export.triton import write_triton_repository

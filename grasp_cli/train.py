@@ -23,14 +23,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=d.epochs)
     p.add_argument("--batch-size", type=int, default=d.batch_size)
     p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--warmup-epochs", type=float, default=d.warmup_epochs, help="linear LR warm-up, then cosine")
     p.add_argument("--weight-decay", type=float, default=d.weight_decay)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--out", default=d.out, help="run directory (checkpoints, log.jsonl, curves.png)")
     p.add_argument("--num-anchors", type=int, default=d.num_anchors)
+    p.add_argument("--anchor-design", choices=["kmeans", "angles"], default=d.anchor_design,
+                   help="multigrasp anchors: k-means on size and angle, or the median size at even angles")
+    p.add_argument("--ignore-radius", type=int, default=d.ignore_radius,
+                   help="multigrasp: the same anchor in patches this close to a positive gets no class loss")
+    p.add_argument("--multi-loss", type=json.loads, default=d.multi_loss, dest="multi_loss",
+                   help='multigrasp loss overrides as JSON, e.g. \'{"w_iou": 0, "score_target": "iou"}\'')
     p.add_argument("--loss", choices=["iou", "mse"], default=d.loss, help="single-grasp regression loss")
     p.add_argument("--model-config", type=json.loads, default={}, dest="model",
                    help='architecture overrides as JSON, e.g. \'{"width_mult": 0.125}\'')
-    p.add_argument("--backbone-weights", default=None, help="torchvision VGG-19 state-dict file")
+    p.add_argument("--backbone-weights", default=None,
+                   help="ImageNet weights for the front: 'imagenet' (the Lite0 wheel, for trunk/backbone lite0) "
+                        "or a torchvision VGG-19 state-dict file")
     p.add_argument("--init", default=None, help="fine-tune: start from this checkpoint's weights and anchors")
     p.add_argument("--freeze-layers", type=int, default=d.freeze_layers)
     p.add_argument("--threads", type=int, default=d.threads)

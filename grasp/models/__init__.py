@@ -15,7 +15,6 @@ from typing import Any
 import torch
 from torch import nn
 
-from grasp.models.common import IMAGENET_MEAN, IMAGENET_STD
 from grasp.models.multigrasp import MultiGraspConfig, MultiGraspNet
 from grasp.models.singlegrasp import SingleGraspConfig, SingleGraspNet
 
@@ -52,7 +51,7 @@ def save_checkpoint(path: str | Path, model: nn.Module, **extra: Any) -> None:
         "arch": arch_of(model),
         "config": model.config.to_dict(),
         "state_dict": model.state_dict(),
-        "normalization": {"mean": list(IMAGENET_MEAN), "std": list(IMAGENET_STD)},
+        "normalization": dict(zip(("mean", "std"), map(list, model.config.normalization), strict=True)),
         **extra,
     }
     tmp = path.with_suffix(path.suffix + ".tmp")

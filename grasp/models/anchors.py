@@ -39,3 +39,16 @@ def kmeans_anchors(rects: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
     anchors = np.column_stack([np.exp(centres[:, 0]), np.exp(centres[:, 1]),
                                wrap_angle(0.5 * np.arctan2(centres[:, 3], centres[:, 2]))])
     return anchors[np.argsort(anchors[:, 2])]
+
+
+def angle_anchors(rects: np.ndarray, k: int) -> np.ndarray:
+    """One size (the median w and h of ``rects`` (N, 5)) at ``k`` evenly spaced angles: (k, 3) of
+    (w, h, theta), sorted by theta.  FCGN's design: the size is left to the regression, angles are
+    covered uniformly (k-means on size and angle together couples the two)."""
+    r = np.asarray(rects, dtype=np.float64).reshape(-1, 5)
+    r = r[(r[:, 2] > 1) & (r[:, 3] > 1)]
+    if not len(r):
+        raise ValueError("angle anchors need at least one rectangle with positive size")
+    w, h = np.median(r[:, 2]), np.median(r[:, 3])
+    thetas = -np.pi / 2 + (np.arange(k) + 0.5) * np.pi / k
+    return np.column_stack([np.full(k, w), np.full(k, h), thetas])

@@ -2,9 +2,12 @@
 
 The image is a grid of ``stride`` x ``stride`` patches; each patch has one
 candidate per anchor (w, h, theta) found by k-means on the training labels.
-The trunk is Scale blocks (stride-2 conv) and Residual blocks with instance
-norm and skip connections; two 1x1 heads give a score map (H x W x NA) and the
-offsets (H x W x NA x 5) of paper eq. 1-5:
+The trunk is either the paper's (``trunk="scratch"``: Scale blocks, stride-2 conv,
+and Residual blocks with instance norm and skip connections) or the first
+``trunk_blocks`` blocks of the ImageNet EfficientNet-Lite0 (``trunk="lite0"``, 11
+blocks = stride 16).  An optional 3x3 depthwise + 1x1 neck (``head_width`` > 0)
+feeds two 1x1 heads: a score map (H x W x NA) and the offsets (H x W x NA x 5) of
+paper eq. 1-5:
 
     cx = ax + tx * stride      cy = ay + ty * stride
     w  = aw * exp(tw)          h  = ah * exp(th)       theta = a_theta + t_theta
@@ -15,11 +18,13 @@ with the anchor centre (ax, ay) at the patch centre.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import torch
 from torch import nn
 
-from grasp.models.common import Normalize, conv_norm_act
+from grasp.models.common import IMAGENET_MEAN, IMAGENET_STD, Normalize, conv_norm_act
+from grasp.models.efficientnet_lite import LITE_MEAN, LITE_STD, EfficientNetLite0
 
 # Offsets are clamped before exp() so an untrained net cannot overflow.
 MAX_LOG_SCALE = 4.0
@@ -30,6 +35,10 @@ class MultiGraspConfig:
     """Architecture of :class:`MultiGraspNet`; saved in checkpoints and ONNX metadata."""
 
     input_size: int = 224
+    trunk: str = "scratch"  # "scratch" (the paper's, instance norm) | "lite0" (EfficientNet-Lite0, ImageNet)
+    trunk_blocks: int = 11  # lite0 only: leading blocks kept (11 = stride 16, 112 channels)
+    frozen_layers: int = 0  # lite0 only: stem + leading blocks frozen in training (EfficientNetLite0.freeze)
+    head_width: int = 0  # > 0: a 3x3 depthwise + 1x1 (this many channels) neck before the 1x1 heads
     stem_width: int = 16
     widths: tuple[int, ...] = (32, 64, 128)  # one Scale block per entry (stride 2 each)
     res_blocks: tuple[int, ...] = (1, 2, 2)  # Residual blocks after each Scale block
@@ -38,7 +47,14 @@ class MultiGraspConfig:
 
     @property
     def stride(self) -> int:
+        if self.trunk == "lite0":
+            return EfficientNetLite0(self.trunk_blocks).stride
         return 2 ** (1 + len(self.widths))
+
+    @property
+    def normalization(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(mean, std) on the 0..255 scale that the trunk's first layer expects."""
+        return (LITE_MEAN, LITE_STD) if self.trunk == "lite0" else (IMAGENET_MEAN, IMAGENET_STD)
 
     @property
     def num_anchors(self) -> int:
@@ -83,13 +99,28 @@ class MultiGraspNet(nn.Module):
     def __init__(self, config: MultiGraspConfig) -> None:
         super().__init__()
         self.config = config
-        layers: list[nn.Module] = [Normalize(), *conv_norm_act(3, config.stem_width, stride=2)]
-        cin = config.stem_width
-        for width, n_res in zip(config.widths, config.res_blocks, strict=True):
-            layers.append(ScaleBlock(cin, width))
-            layers.extend(ResidualBlock(width, config.expand) for _ in range(n_res))
-            cin = width
-        self.trunk = nn.Sequential(*layers)
+        # the trunk starts with the normalisation (non-persistent buffers: v1/v2 checkpoints load unchanged)
+        if config.trunk == "lite0":
+            lite = EfficientNetLite0(config.trunk_blocks)
+            self.trunk = nn.Sequential(Normalize(*config.normalization), lite)
+            cin = lite.out_channels
+        elif config.trunk == "scratch":
+            layers: list[nn.Module] = [Normalize(*config.normalization), *conv_norm_act(3, config.stem_width, stride=2)]
+            cin = config.stem_width
+            for width, n_res in zip(config.widths, config.res_blocks, strict=True):
+                layers.append(ScaleBlock(cin, width))
+                layers.extend(ResidualBlock(width, config.expand) for _ in range(n_res))
+                cin = width
+            self.trunk = nn.Sequential(*layers)
+        else:
+            raise ValueError(f"unknown trunk {config.trunk!r}; choose 'scratch' or 'lite0'")
+        self.neck = nn.Identity()
+        if config.head_width:
+            self.neck = nn.Sequential(
+                nn.Conv2d(cin, cin, 3, padding=1, groups=cin, bias=False), nn.BatchNorm2d(cin), nn.ReLU(inplace=True),
+                nn.Conv2d(cin, config.head_width, 1, bias=False), nn.BatchNorm2d(config.head_width),
+                nn.ReLU(inplace=True))
+            cin = config.head_width
         na = config.num_anchors
         self.score_head = nn.Conv2d(cin, na, 1)
         self.offset_head = nn.Conv2d(cin, na * 5, 1)
@@ -97,8 +128,21 @@ class MultiGraspNet(nn.Module):
         nn.init.zeros_(self.offset_head.weight)
         nn.init.zeros_(self.offset_head.bias)
 
+        if config.trunk == "lite0" and config.frozen_layers:
+            lite.freeze(config.frozen_layers)
+
+    def load_backbone(self, path: str | Path, freeze: int) -> int:
+        """Load the ImageNet EfficientNet-Lite0 weights into a ``lite0`` trunk and freeze its first
+        ``freeze`` units (stem, blocks); returns the tensors loaded."""
+        if self.config.trunk != "lite0":
+            raise ValueError(f"pretrained weights need trunk 'lite0', not {self.config.trunk!r}")
+        n = self.trunk[1].load_pretrained(path)
+        self.trunk[1].freeze(freeze)
+        self.config.frozen_layers = freeze
+        return n
+
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        f = self.trunk(x)
+        f = self.neck(self.trunk(x))
         n, _, h, w = f.shape
         return self.score_head(f), self.offset_head(f).view(n, self.config.num_anchors, 5, h, w)
 

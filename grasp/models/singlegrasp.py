@@ -1,6 +1,8 @@
-"""Single-grasp network (paper §3.2): a VGG-19 front and two regression branches.
+"""Single-grasp network (paper §3.2): a convolutional front and two regression branches.
 
-The convolutional front has torchvision's ``vgg19().features`` layout (same
+The front is the paper's VGG-19 (``backbone="vgg19"``) or the ImageNet EfficientNet-Lite0
+(``backbone="lite0"``: all 16 blocks, stride 32, then a 1x1 conv to ``lite_reduce`` channels so
+the branches' first layers stay small).  The VGG front has torchvision's ``vgg19().features`` layout (same
 module indices, so an ImageNet state dict of that model loads into
 ``features`` when ``width_mult == 1``).  ``width_mult`` < 1 narrows every conv
 for CPU budgets.  One branch predicts the angle as (cos 2θ, sin 2θ), which is
@@ -16,7 +18,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from grasp.models.common import Normalize
+from grasp.models.common import IMAGENET_MEAN, IMAGENET_STD, Normalize
+from grasp.models.efficientnet_lite import LITE_MEAN, LITE_STD, EfficientNetLite0
 
 POOL_SIZE = 7
 # torchvision's configuration "E" (VGG-19): conv widths, "M" = 2x2 max-pool.
@@ -29,10 +32,17 @@ class SingleGraspConfig:
     """Architecture of :class:`SingleGraspNet`; saved in checkpoints and ONNX metadata."""
 
     input_size: int = 224
+    backbone: str = "vgg19"  # "vgg19" (the paper's) | "lite0" (EfficientNet-Lite0, ImageNet)
+    lite_reduce: int = 64  # lite0 only: channels of the 1x1 conv after the trunk
     width_mult: float = 1.0
     hidden: int = 256
     dropout: float = 0.2
-    frozen_layers: int = 0  # leading modules of ``features`` kept frozen (with pretrained weights)
+    frozen_layers: int = 0  # with pretrained weights: leading VGG modules / Lite0 units (stem + blocks) frozen
+
+    @property
+    def normalization(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(mean, std) on the 0..255 scale that the front's first layer expects."""
+        return (LITE_MEAN, LITE_STD) if self.backbone == "lite0" else (IMAGENET_MEAN, IMAGENET_STD)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -62,9 +72,19 @@ class SingleGraspNet(nn.Module):
     def __init__(self, config: SingleGraspConfig) -> None:
         super().__init__()
         self.config = config
-        self.normalize = Normalize()
-        self.features = vgg19_features(config.width_mult)
-        cout = self.features[-3].out_channels * POOL_SIZE**2
+        self.normalize = Normalize(*config.normalization)
+        if config.backbone == "lite0":
+            self.lite = EfficientNetLite0()
+            self.features = nn.Sequential(self.lite, nn.Conv2d(self.lite.out_channels, config.lite_reduce, 1),
+                                          nn.ReLU(inplace=True))
+            cout = config.lite_reduce * POOL_SIZE**2
+            if config.frozen_layers:
+                self.lite.freeze(config.frozen_layers)
+        elif config.backbone == "vgg19":
+            self.features = vgg19_features(config.width_mult)
+            cout = self.features[-3].out_channels * POOL_SIZE**2
+        else:
+            raise ValueError(f"unknown backbone {config.backbone!r}; choose 'vgg19' or 'lite0'")
         # keep a 7x7 map (as torchvision's VGG): a global average would discard where the object is
         self.pool = nn.AdaptiveAvgPool2d(POOL_SIZE)
 
@@ -74,7 +94,7 @@ class SingleGraspNet(nn.Module):
 
         self.angle_branch = branch(2)
         self.box_branch = branch(4)
-        for m in self.features:
+        for m in self.features if config.backbone == "vgg19" else ():
             if isinstance(m, nn.Conv2d):  # He init (as torchvision's VGG): trainable from scratch
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
                 nn.init.zeros_(m.bias)
@@ -92,8 +112,13 @@ class SingleGraspNet(nn.Module):
         return rects[:, None, :], torch.ones(rects.shape[0], 1, dtype=rects.dtype, device=rects.device)
 
     def load_backbone(self, path: str | Path, freeze: int) -> int:
-        """Load ``features.*`` weights from a torchvision VGG-19 state-dict file; freeze the first
-        ``freeze`` modules.  Returns the number of tensors loaded."""
+        """Load ImageNet weights into the front (a torchvision VGG-19 state dict with ``features.*``, or the
+        Lite0 wheel's file); freeze the first ``freeze`` modules / units.  Returns the tensors loaded."""
+        if self.config.backbone == "lite0":
+            n = self.lite.load_pretrained(path)
+            self.lite.freeze(freeze)
+            self.config.frozen_layers = freeze
+            return n
         state = torch.load(path, map_location="cpu", weights_only=True)
         feats = {k[len("features."):]: v for k, v in state.items() if k.startswith("features.")}
         if not feats:

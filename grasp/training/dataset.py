@@ -46,8 +46,9 @@ class GraspTrainingSet(Dataset):
     """
 
     def __init__(self, cache: CachedSamples, arch: str, augment_cfg: AugmentConfig, seed: int,
-                 anchors: np.ndarray | None = None, stride: int = 16, size: int = 224) -> None:
-        self.cache, self.arch, self.aug = cache, arch, augment_cfg
+                 anchors: np.ndarray | None = None, stride: int = 16, size: int = 224,
+                 ignore_radius: int = 0) -> None:
+        self.cache, self.arch, self.aug, self.ignore_radius = cache, arch, augment_cfg, ignore_radius
         self.anchors, self.stride, self.size = anchors, stride, size
         self.seed, self.epoch = seed, 0
 
@@ -63,7 +64,8 @@ class GraspTrainingSet(Dataset):
                                     rng, self.aug)
         item = {"image": torch.from_numpy(image).permute(2, 0, 1).float()}
         if self.arch == "multigrasp":
-            labels, offsets = build_targets(pos, neg, self.anchors, self.size // self.stride, self.stride)
+            labels, offsets = build_targets(pos, neg, self.anchors, self.size // self.stride, self.stride,
+                                            self.ignore_radius)
             item["labels"] = torch.from_numpy(labels)
             item["offsets"] = torch.from_numpy(offsets)
         else:

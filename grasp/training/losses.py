@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 import torch
 import torch.nn.functional as F
 
-from grasp.losses import iou_loss, wrap_angle
+from grasp.losses import iou_loss, rect_iou, wrap_angle
 from grasp.training.targets import BACKGROUND, NEGATIVE, POSITIVE
 
 
@@ -20,6 +20,8 @@ class MultiGraspLossConfig:
     w_background: float = 2.0
     w_offsets: float = 1.0
     w_iou: float = 1.0
+    score_target: str = "binary"  # binary: +1 anchors aim at 1 | iou: at the IoU of their decoded rectangle
+
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -43,12 +45,20 @@ def multigrasp_loss(logits: torch.Tensor, offsets: torch.Tensor, labels: torch.T
     oriented-IoU loss on the decoded rectangles of the positive anchors (what
     the metric measures).
     """
-    bce = F.binary_cross_entropy_with_logits(logits, (labels == POSITIVE).float(), reduction="none")
+    pos = labels == POSITIVE
+    target_score = pos.float()
+    if cfg.score_target == "iou" and pos.any():
+        # IoU-aware score (as VarifocalNet): a positive anchor's score aims at how well it localises
+        with torch.no_grad():
+            iou = rect_iou(decoded.permute(0, 1, 3, 4, 2)[pos], target_rects.permute(0, 1, 3, 4, 2)[pos])
+        target_score = target_score.masked_scatter(pos, iou.clamp(0, 1).float())
+    elif cfg.score_target not in ("binary", "iou"):
+        raise ValueError(f"unknown score_target {cfg.score_target!r}; choose 'binary' or 'iou'")
+    bce = F.binary_cross_entropy_with_logits(logits, target_score, reduction="none")
 
     def masked_mean(x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
         return (x * m).sum() / m.sum().clamp_min(1)
 
-    pos = labels == POSITIVE
     terms = {
         "cls_pos": cfg.w_positive * masked_mean(bce, pos.float()),
         "cls_neg": cfg.w_negative * masked_mean(bce, (labels == NEGATIVE).float()),

@@ -27,7 +27,8 @@ from grasp.data.augment import AugmentConfig
 from grasp.evaluation.predict import TorchPredictor, evaluate_predictor
 from grasp.losses import best_match_loss
 from grasp.models import build_model, load_checkpoint, save_checkpoint
-from grasp.models.anchors import kmeans_anchors
+from grasp.models.anchors import angle_anchors, kmeans_anchors
+from grasp.models.efficientnet_lite import lite0_weights_path
 from grasp.training.dataset import CachedSamples, GraspTrainingSet
 from grasp.training.losses import MultiGraspLossConfig, multigrasp_loss
 
@@ -52,11 +53,13 @@ class TrainConfig:
     seed: int = 0
     out: str = "runs/multigrasp"
     num_anchors: int = 6
+    ignore_radius: int = 0  # multigrasp: patches around a positive whose same anchor gets no class loss
+    anchor_design: str = "kmeans"  # multigrasp: kmeans (size and angle) | angles (median size, even angles)
     model: dict = field(default_factory=dict)  # architecture overrides (config dataclass fields)
     loss: str = "iou"  # singlegrasp: iou | mse
     multi_loss: dict = field(default_factory=lambda: MultiGraspLossConfig().to_dict())
     augment: dict = field(default_factory=lambda: AugmentConfig().to_dict())
-    backbone_weights: str | None = None
+    backbone_weights: str | None = None  # a state-dict file, or "imagenet": the Lite0 wheel's weights
     init: str | None = None  # start from this checkpoint's weights (and anchors): fine-tuning
     freeze_layers: int = 10
     threads: int = 0  # torch intra-op threads; 0 = torch's default
@@ -95,6 +98,16 @@ def _merge(parts: list[CachedSamples]) -> CachedSamples:
         for name in ("images", "positives", "negatives", "ids"):
             getattr(out, name).extend(getattr(p, name))
     return out
+
+
+def _anchors(cfg: TrainConfig, rects: np.ndarray) -> list[list[float]]:
+    if cfg.anchor_design == "kmeans":
+        anchors = kmeans_anchors(rects, cfg.num_anchors, cfg.seed)
+    elif cfg.anchor_design == "angles":
+        anchors = angle_anchors(rects, cfg.num_anchors)
+    else:
+        raise ValueError(f"unknown anchor design {cfg.anchor_design!r}; choose 'kmeans' or 'angles'")
+    return anchors.round(4).tolist()
 
 
 def _lr_factor(step: int, total: int, warmup: int) -> float:
@@ -136,21 +149,20 @@ def train(cfg: TrainConfig) -> dict:
         log.info("initialised from %s (its architecture and anchors)", cfg.init)
     else:
         if cfg.arch == "multigrasp":
-            anchors = kmeans_anchors(np.concatenate(train_set.positives), cfg.num_anchors, cfg.seed)
-            model_cfg["anchors"] = anchors.round(4).tolist()
+            model_cfg["anchors"] = _anchors(cfg, np.concatenate(train_set.positives))
         model = build_model(cfg.arch, model_cfg)
-        if cfg.arch == "singlegrasp":
-            if cfg.backbone_weights:
-                n = model.load_backbone(cfg.backbone_weights, cfg.freeze_layers)
-                log.info("loaded %d backbone tensors from %s; froze the first %d layers", n,
-                         cfg.backbone_weights, cfg.freeze_layers)
-            else:
-                log.info("no --backbone-weights: training the VGG-19 front from scratch")
+        if cfg.backbone_weights:
+            path = lite0_weights_path() if cfg.backbone_weights == "imagenet" else cfg.backbone_weights
+            n = model.load_backbone(path, cfg.freeze_layers)
+            log.info("loaded %d backbone tensors from %s; froze the first %d layers", n, path, cfg.freeze_layers)
+        else:
+            log.info("no --backbone-weights: training the front from scratch")
     model.to(device)
     net = DistributedDataParallel(model) if world > 1 else model
     anchors = np.asarray(model.config.anchors) if cfg.arch == "multigrasp" else None
     stride = model.config.stride if cfg.arch == "multigrasp" else 1
-    data = GraspTrainingSet(train_set, cfg.arch, AugmentConfig(**cfg.augment), cfg.seed, anchors, stride, size)
+    data = GraspTrainingSet(train_set, cfg.arch, AugmentConfig(**cfg.augment), cfg.seed, anchors, stride, size,
+                            cfg.ignore_radius)
     sampler = DistributedSampler(data, world, rank, seed=cfg.seed) if world > 1 else None
     loader = DataLoader(data, cfg.batch_size, shuffle=sampler is None, sampler=sampler, drop_last=True,
                         generator=torch.Generator().manual_seed(cfg.seed))

@@ -11,7 +11,7 @@ import onnxruntime as ort
 import pytest
 
 from export import export_onnx
-from export.onnx_export import PARITY_ATOL
+from export.onnx_export import PARITY_ATOL, ExportError, check_contract
 from grasp.data import CornellDataset
 from grasp.models import build_model, save_checkpoint
 
@@ -43,3 +43,35 @@ def test_export_checks_parity_and_writes_the_contract(tmp_path, arch, cfg):
     rects, scores = sess.run(["rects", "scores"], {"image": np.zeros((3, 3, 224, 224), np.float32)})
     k = 2 * 14 * 14 if arch == "multigrasp" else 1
     assert rects.shape == (3, k, 5) and scores.shape == (3, k)
+
+
+def test_export_fails_and_leaves_no_file_when_parity_is_not_met(tmp_path, capsys):
+    from grasp_cli.main import main
+
+    save_checkpoint(tmp_path / "m.pt", build_model("multigrasp", {"anchors": [[30.0, 15.0, 0.0]]}))
+    with pytest.raises(ExportError, match="disagree on 4 images"):
+        export_onnx(tmp_path / "m.pt", tmp_path / "m.onnx", check_images=_images(), atol=1e-9)
+    assert not (tmp_path / "m.onnx").exists()
+    # the command line says so and exits non-zero
+    assert main(["export", str(tmp_path / "m.pt"), "--out", str(tmp_path / "m.onnx"), "--atol", "1e-9"]) == 1
+    assert "disagree" in capsys.readouterr().err and not (tmp_path / "m.onnx").exists()
+
+
+def test_contract_check_reads_the_file_as_the_service_does(tmp_path):
+    save_checkpoint(tmp_path / "m.pt", build_model("singlegrasp", {"width_mult": 0.125}))
+    export_onnx(tmp_path / "m.pt", tmp_path / "m.onnx", check_images=_images(2))
+    check_contract(tmp_path / "m.onnx", 224)
+    proto = onnx.load(str(tmp_path / "m.onnx"))
+    del proto.metadata_props[:]  # a file written by another tool, without the metadata
+    onnx.save(proto, str(tmp_path / "bare.onnx"))
+    with pytest.raises(ExportError, match="metadata lacks"):
+        check_contract(tmp_path / "bare.onnx", 224)
+
+
+def test_lite0_multigrasp_exports_within_tolerance(tmp_path):
+    model = build_model("multigrasp", {"trunk": "lite0", "head_width": 32, "anchors": [[40.0, 20.0, 0.0]]})
+    save_checkpoint(tmp_path / "m.pt", model)
+    report = export_onnx(tmp_path / "m.pt", tmp_path / "m.onnx", check_images=_images())
+    assert report.max_abs_diff["rects"] < PARITY_ATOL
+    meta = onnx.load(str(tmp_path / "m.onnx")).metadata_props
+    assert json.loads({p.key: p.value for p in meta}["mean"]) == [127.0, 127.0, 127.0]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from grasp.geometry import angle_diff
-from grasp.models.anchors import kmeans_anchors
+from grasp.models.anchors import angle_anchors, kmeans_anchors
 
 CLUSTERS = np.array([[60.0, 20.0, 0.0], [30.0, 30.0, np.pi / 4], [20.0, 10.0, -np.pi / 3]])
 
@@ -55,3 +55,13 @@ def test_seeded_and_input_checks():
     tiny[:, 2] = 0.5  # sizes <= 1 px are ignored
     with pytest.raises(ValueError, match="positive size"):
         kmeans_anchors(tiny, 2)
+
+
+def test_angle_anchors_are_the_median_size_at_even_angles():
+    rects = rects_around(CLUSTERS, 600, seed=2)
+    anchors = angle_anchors(rects, 6)
+    assert np.allclose(anchors[:, 0], np.median(rects[:, 2])) and np.allclose(anchors[:, 1], np.median(rects[:, 3]))
+    assert np.allclose(np.diff(anchors[:, 2]), np.pi / 6)
+    assert anchors[0, 2] >= -np.pi / 2 and anchors[-1, 2] < np.pi / 2
+    with pytest.raises(ValueError, match="positive size"):
+        angle_anchors(np.zeros((3, 5)), 6)

@@ -8,7 +8,7 @@ import torch
 
 from grasp.geometry import angle_diff
 from grasp.models.multigrasp import MultiGraspConfig, MultiGraspNet
-from grasp.training.targets import BACKGROUND, NEGATIVE, POSITIVE, build_targets, closest_anchor, encode
+from grasp.training.targets import BACKGROUND, IGNORE, NEGATIVE, POSITIVE, build_targets, closest_anchor, encode
 
 ANCHORS = np.array([[40.0, 20.0, -np.pi / 3], [40.0, 20.0, 0.0], [40.0, 20.0, np.pi / 3], [20.0, 20.0, 0.0]])
 # A small network (its decode is the one under test); stride 2 ** (1 + 3) = 16, grid 224 / 16 = 14.
@@ -94,3 +94,14 @@ def test_closest_anchor_and_encode():
     assert off[0, 2:4] == pytest.approx([0.0, 0.0])
     assert off[1, 2:4] == pytest.approx([np.log(18 / 20), np.log(22 / 20)])
     assert off[0, 4] == pytest.approx(0.9 - np.pi / 3)
+
+
+def test_ignore_radius_spares_the_neighbours_of_a_positive_but_not_labelled_anchors():
+    pos = np.array([cell_rect(5, 7, 0.5, 0.5, 40.0, 20.0, 0.0)])  # anchor 1
+    neg = np.array([cell_rect(6, 7, 0.5, 0.5, 40.0, 20.0, 0.0)])  # same anchor, the patch to the right
+    labels, _ = build_targets(pos, neg, ANCHORS, GRID, STRIDE, ignore_radius=1)
+    assert labels[1, 7, 5] == POSITIVE and labels[1, 7, 6] == NEGATIVE
+    assert (labels[1, 6:9, 4:7] == IGNORE).sum() == 7  # 9 patches minus the positive and the negative
+    assert np.all(labels[[0, 2, 3]] == BACKGROUND) and (labels == IGNORE).sum() == 7
+    plain, _ = build_targets(pos, neg, ANCHORS, GRID, STRIDE)
+    assert not np.any(plain == IGNORE)
