@@ -29,7 +29,7 @@ from robot.safety import SafetyError, check_pose
 from robot.selection import SelectionRule, select_grasp
 from robot.settings import RobotSettings
 from robot.sources import CapturedFrame, FrameSource, RosTopicSource, open_source
-from robot.streaming import CameraStream, GraspClient, ServiceUnavailable, StreamSettings
+from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable, StreamSettings
 
 __all__ = ["main", "build_parser"]
 
@@ -147,7 +147,19 @@ def _stream_settings(s: RobotSettings, args: argparse.Namespace) -> StreamSettin
         scale=args.scale,
         detect_timeout_s=s.detect_timeout_s,
         connect_timeout_s=s.connect_timeout_s,
+        ca_file=str(s.service_ca_file or ""),
+        cert_file=str(s.client_cert_file or ""),
+        key_file=str(s.client_key_file or ""),
+        server_name=s.service_name,
+        token=_token(s),
     )
+
+
+def _token(s: RobotSettings) -> str:
+    try:
+        return s.bearer_token()
+    except OSError as e:
+        raise InsecureSettings(f"token_file {s.token_file}: {e.strerror or e}") from None
 
 
 def _rule(args: argparse.Namespace, s: RobotSettings | None = None) -> SelectionRule:
@@ -430,6 +442,9 @@ def main(argv: list[str] | None = None) -> int:
         return handlers[args.command](args, s)
     except CalibrationError as e:
         LOG.error("%s", e)
+        return EXIT_CONFIG
+    except InsecureSettings as e:
+        LOG.error("security settings: %s; nothing moved", e)
         return EXIT_CONFIG
     except ServiceUnavailable as e:
         LOG.error("grasp service unavailable: %s; nothing moved", e)

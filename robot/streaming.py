@@ -4,6 +4,13 @@ A :class:`CameraStream` keeps one stream open per camera with keepalive pings, a
 deadline on the stream and on every frame's answer, and reconnects with
 jittered exponential backoff.  :meth:`CameraStream.latest` never hands out a
 result older than the age limit.
+
+Trust (docs/ROBOT.md#security): with ``ca_file`` the channel is TLS and the service must present a
+certificate that chains to that CA, else nothing connects (a plaintext or impersonating server is
+refused); ``cert_file``/``key_file`` add the client certificate of mutual TLS and ``token`` the
+``authorization: Bearer`` metadata (only ever over TLS).  A result is used only if it answers a frame
+this client sent and still waits for: same ``frame_id`` and the same ``capture_time_ns``, so its age is
+reckoned from this client's own capture stamp, whatever the server claims.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ import random
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import grpc
 
@@ -20,7 +28,8 @@ from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 from robot.detections import Detections, from_result
 from robot.sources import CapturedFrame, FrameSource, encode_image
 
-__all__ = ["StreamSettings", "ServiceUnavailable", "GraspClient", "CameraStream", "channel_options"]
+__all__ = ["StreamSettings", "ServiceUnavailable", "UnansweredFrame", "InsecureSettings", "GraspClient",
+           "CameraStream", "channel_options", "channel_credentials", "open_channel", "answers"]
 
 LOG = logging.getLogger(__name__)
 MS = 1000
@@ -28,6 +37,14 @@ MS = 1000
 
 class ServiceUnavailable(RuntimeError):
     """The grasp service could not be reached or did not answer in time."""
+
+
+class UnansweredFrame(ServiceUnavailable):
+    """A result that does not answer the frame it claims to (another frame id or capture time)."""
+
+
+class InsecureSettings(ValueError):
+    """Security settings that do not hold together (e.g. a token without TLS) or unreadable files."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +71,12 @@ class StreamSettings:
     max_fps: float = 0.0
     image_format: str = ".jpg"
     scale: float = 0.0  # network px per frame px; 0: the service's default (the model's object scale)
+    # Security: TLS verified against ca_file ("": plaintext), mutual TLS, a bearer token (never in repr).
+    ca_file: str = ""  # PEM CA the service's certificate must chain to
+    cert_file: str = ""  # PEM client certificate (mutual TLS), with key_file
+    key_file: str = ""
+    server_name: str = ""  # name to verify in the service's certificate; "": the target's host
+    token: str = field(default="", repr=False)
 
 
 def channel_options(s: StreamSettings) -> list[tuple[str, int]]:
@@ -66,6 +89,56 @@ def channel_options(s: StreamSettings) -> list[tuple[str, int]]:
         ("grpc.initial_reconnect_backoff_ms", int(s.backoff_initial_s * MS)),
         ("grpc.max_reconnect_backoff_ms", int(s.backoff_max_s * MS)),
     ]
+
+
+def _read(path: str, what: str) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as e:
+        raise InsecureSettings(f"{what} {path}: {e.strerror or e}") from None
+
+
+def channel_credentials(s: StreamSettings) -> grpc.ChannelCredentials | None:
+    """TLS credentials verifying the service against ``s.ca_file`` (with the client certificate and the
+    token where set); None (plaintext, with a warning) without ``ca_file``.  :class:`InsecureSettings`
+    when the settings do not hold together or a file cannot be read."""
+    if not s.ca_file:
+        if s.token or s.cert_file or s.key_file:
+            raise InsecureSettings("a token or client certificate needs TLS: set the service's CA (ca_file); "
+                                   "refusing to send them in plaintext")
+        LOG.warning("plaintext channel to the grasp service at %s: anything on the network can answer as the "
+                    "service; set the service's CA to verify it", s.target)
+        return None
+    if bool(s.cert_file) != bool(s.key_file):
+        raise InsecureSettings("cert_file and key_file go together (mutual TLS)")
+    creds = grpc.ssl_channel_credentials(
+        root_certificates=_read(s.ca_file, "ca_file"),
+        private_key=_read(s.key_file, "key_file") if s.key_file else None,
+        certificate_chain=_read(s.cert_file, "cert_file") if s.cert_file else None)
+    if s.token:
+        creds = grpc.composite_channel_credentials(creds, grpc.access_token_call_credentials(s.token))
+    return creds
+
+
+def open_channel(s: StreamSettings, creds: grpc.ChannelCredentials | None) -> grpc.Channel:
+    """A channel to ``s.target``: TLS with ``creds`` (from :func:`channel_credentials`), else plaintext."""
+    options = channel_options(s)
+    if creds is None:
+        return grpc.insecure_channel(s.target, options=options)
+    if s.server_name:
+        options.append(("grpc.ssl_target_name_override", s.server_name))
+    return grpc.secure_channel(s.target, creds, options=options)
+
+
+def _not_reachable(s: StreamSettings) -> str:
+    why = (" over TLS verified against its CA (a plaintext server, or a certificate another CA signed, "
+           "never connects)" if s.ca_file else "")
+    return f"grasp service at {s.target} not reachable{why} within {s.connect_timeout_s} s"
+
+
+def answers(det: Detections, frame: CapturedFrame) -> bool:
+    """Whether ``det`` is the result of ``frame``: its frame id and capture time echoed."""
+    return det.frame_id == frame.frame_id and det.capture_time_ns == frame.stamp_ns
 
 
 def _request(frame: CapturedFrame, s: StreamSettings) -> grasp_pb2.Frame:
@@ -87,7 +160,7 @@ class GraspClient:
 
     def __init__(self, settings: StreamSettings) -> None:
         self.settings = settings
-        self._channel = grpc.insecure_channel(settings.target, options=channel_options(settings))
+        self._channel = open_channel(settings, channel_credentials(settings))
         self._stub = grasp_pb2_grpc.GraspDetectorStub(self._channel)
 
     def wait_ready(self) -> None:
@@ -95,19 +168,22 @@ class GraspClient:
         try:
             grpc.channel_ready_future(self._channel).result(timeout=self.settings.connect_timeout_s)
         except grpc.FutureTimeoutError as e:
-            raise ServiceUnavailable(
-                f"grasp service at {self.settings.target} not reachable within {self.settings.connect_timeout_s} s"
-            ) from e
+            raise ServiceUnavailable(_not_reachable(self.settings)) from e
 
     def detect(self, frame: CapturedFrame) -> Detections:
-        """One frame -> its ranked grasps."""
+        """One frame -> its ranked grasps; :class:`UnansweredFrame` if the result is another frame's."""
         try:
             result = self._stub.Detect(
                 _request(frame, self.settings), timeout=self.settings.detect_timeout_s, wait_for_ready=False
             )
         except grpc.RpcError as e:
             raise ServiceUnavailable(f"Detect on {self.settings.target} failed: {e.code().name}: {e.details()}") from e
-        return from_result(result)
+        det = from_result(result)
+        if not answers(det, frame):
+            raise UnansweredFrame(f"{self.settings.target} answered frame {det.frame_id} captured at "
+                                  f"{det.capture_time_ns} ns for frame {frame.frame_id} captured at "
+                                  f"{frame.stamp_ns} ns: not using it")
+        return det
 
     def close(self) -> None:
         self._channel.close()
@@ -125,6 +201,7 @@ class StreamStats:
     results: int = 0
     reconnects: int = 0
     stale_refused: int = 0
+    unanswered_refused: int = 0  # results for no frame in flight, or with another capture time
     frame_errors: int = 0
     last_error: str = ""
     errors: list[str] = field(default_factory=list)
@@ -142,6 +219,7 @@ class CameraStream:
         self.settings = settings
         self.name = name or source.name
         self.stats = StreamStats()
+        self._creds = channel_credentials(settings)  # checked here, not in the thread
         self._stop = threading.Event()
         self._exhausted = threading.Event()
         self._source_done = threading.Event()
@@ -244,13 +322,20 @@ class CameraStream:
         det = from_result(result)
         with self._cond:
             item = self._pending.pop(det.frame_id, None)
-            # frames the server dropped in favour of newer ones will never be answered
-            for fid in [f for f in self._pending if f < det.frame_id]:
-                del self._pending[fid]
-            if item is not None and not det.error:
+            genuine = item is not None and answers(det, item[0])
+            if genuine:
+                # frames the server dropped in favour of newer ones will never be answered
+                for fid in [f for f in self._pending if f < det.frame_id]:
+                    del self._pending[fid]
+            if genuine and not det.error:
                 self._latest = (det, item[0])
             self._cond.notify_all()
         self.stats.results += 1
+        if not genuine:
+            self.stats.unanswered_refused += 1
+            self._note_error(f"a result for frame {det.frame_id} captured at {det.capture_time_ns} ns answers no "
+                             "frame in flight (frame id and capture time): not using it")
+            return
         if det.error:
             self.stats.frame_errors += 1
             self.stats.last_error = f"frame {det.frame_id}: {det.error}"
@@ -260,7 +345,7 @@ class CameraStream:
         s = self.settings
         delay = s.backoff_initial_s
         while not self._stop.is_set() and not self._exhausted.is_set():
-            channel = grpc.insecure_channel(s.target, options=channel_options(s))
+            channel = open_channel(s, self._creds)
             got_result = False
             try:
                 grpc.channel_ready_future(channel).result(timeout=s.connect_timeout_s)
@@ -275,7 +360,7 @@ class CameraStream:
                     self._exhausted.set()
                     break
             except grpc.FutureTimeoutError:
-                self._note_error(f"service {s.target} not reachable within {s.connect_timeout_s} s")
+                self._note_error(_not_reachable(s))
             except grpc.RpcError as e:
                 if self._stop.is_set():
                     break

@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     log = logging.getLogger("service")
     try:
         service = Service(settings)
-    except (FileNotFoundError, ValueError) as e:
+    except (OSError, ValueError) as e:  # a missing models folder or certificate, a bad token file
         log.error("cannot start: %s", e)
         return EXIT_BAD_CONFIG
     sys.setswitchinterval(settings.gil_switch_interval_ms / MS)

@@ -4,7 +4,8 @@ Start-up: bind both listeners (``/v2/health/live`` answers at once), then load
 and warm the models off the loop; ready from then on.  Stop (SIGTERM/SIGINT or
 :meth:`Service.request_stop`): report not ready, refuse new work (503 /
 UNAVAILABLE), let in-flight requests finish within ``shutdown_grace_s``, then
-close the listeners and the engine.
+close the listeners and the engine.  TLS and access tokens come from the settings
+(``service.security``); they are read and checked here, before anything listens.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from service.engine import Engine, EngineConfig, find_models
 from service.grpc_server import create_server
 from service.http_app import create_app
 from service.metrics import Metrics
+from service.security import Tokens, server_tls
 from service.settings import Settings
 
 MS = 1000.0
@@ -82,10 +84,12 @@ class Service:
         # Requests run in parallel threads; OpenCV's own pool would only oversubscribe the cores
         # (measured: framing a 640x480 frame 5.8 ms with OpenCV's 2 threads, 3.5 ms with 1).
         cv2.setNumThreads(1)
+        self.tls = server_tls(settings)
+        self.tokens = Tokens.from_settings(settings)
         self.metrics = Metrics()
         self.engine = Engine(find_models(settings.models_dir), engine_config(settings), self.metrics)
         self.detector = Detector(self.engine, settings, self.metrics)
-        self.app = create_app(self.detector, self.metrics)
+        self.app = create_app(self.detector, self.metrics, self.tokens)
         self.http_port = 0
         self.grpc_port = 0
         self.listening = threading.Event()  # set once both ports are bound (for callers in other threads)
@@ -112,9 +116,11 @@ class Service:
                 self._loop.add_signal_handler(sig, self._stop.set)
         sock = _bind(s.host, s.http_port)
         self.http_port = sock.getsockname()[1]
-        grpc_server, self.grpc_port = create_server(f"{s.host}:{s.grpc_port}", self.detector, self.metrics)
+        grpc_server, self.grpc_port = create_server(f"{s.host}:{s.grpc_port}", self.detector, self.metrics,
+                                                    self.tokens, self.tls)
         config = uvicorn.Config(self.app, log_config=None, access_log=False, lifespan="off",
-                                timeout_graceful_shutdown=max(s.shutdown_grace_s, LISTENER_CLOSE_S))
+                                timeout_graceful_shutdown=max(s.shutdown_grace_s, LISTENER_CLOSE_S),
+                                **(self.tls.uvicorn_options() if self.tls else {}))
         http = _Uvicorn(config)
         await grpc_server.start()
         http_task = asyncio.create_task(http.serve(sockets=[sock]))
@@ -124,8 +130,9 @@ class Service:
             await grpc_server.stop(None)
             http_task.result()
             raise RuntimeError("the HTTP server did not start")
-        log.info("listening: HTTP on http://%s:%d (docs at /docs), gRPC on %s:%d",
-                 s.host, self.http_port, s.host, self.grpc_port)
+        log.info("listening: HTTP on %s://%s:%d (docs at /docs), gRPC on %s:%d",
+                 "https" if self.tls else "http", s.host, self.http_port, s.host, self.grpc_port)
+        self._log_security()
         log.info("event loop %s.%s; GIL switch interval %.2f ms", type(self._loop).__module__,
                  type(self._loop).__name__, sys.getswitchinterval() * MS)
         self.listening.set()
@@ -143,6 +150,21 @@ class Service:
         finally:
             await self._shutdown(http, http_task, grpc_server, loading)
             stop.cancel()
+
+    def _log_security(self) -> None:
+        """What protects the listeners (never a token)."""
+        if self.tls is None:
+            log.info("security: plaintext HTTP and gRPC (no tls_cert_file)")
+        else:
+            log.info("security: TLS on both; gRPC client certificates %s", "required (mutual TLS)"
+                     if self.tls.client_ca is not None else "not required")
+        if self.tokens is None:
+            log.info("security: no access tokens: anyone who reaches the ports may call /grasps* and gRPC")
+        else:
+            log.info("security: %d access token(s): /grasps* and gRPC calls (not health, not /metrics) "
+                     "need one", len(self.tokens))
+            if self.tls is None:
+                log.warning("security: access tokens over plaintext can be read by anyone on the path")
 
     async def _shutdown(self, http: _Uvicorn, http_task: asyncio.Task, grpc_server: grpc.aio.Server,
                         loading: asyncio.Task) -> None:

@@ -25,6 +25,7 @@ class ErrorKind(StrEnum):
     QUEUE_FULL = "queue_full"
     DEADLINE_EXCEEDED = "deadline_exceeded"
     NOT_READY = "not_ready"
+    UNAUTHENTICATED = "unauthenticated"
     INTERNAL = "internal"
 
 
@@ -48,11 +49,14 @@ ERROR_TABLE: dict[ErrorKind, Mapping] = {
     ErrorKind.QUEUE_FULL: Mapping(429, grpc.StatusCode.RESOURCE_EXHAUSTED),
     ErrorKind.DEADLINE_EXCEEDED: Mapping(504, grpc.StatusCode.DEADLINE_EXCEEDED),
     ErrorKind.NOT_READY: Mapping(503, grpc.StatusCode.UNAVAILABLE),
+    ErrorKind.UNAUTHENTICATED: Mapping(401, grpc.StatusCode.UNAUTHENTICATED),
     ErrorKind.INTERNAL: Mapping(500, grpc.StatusCode.INTERNAL),
 }
 
 # Kinds that say "try again later": HTTP adds Retry-After, gRPC the retry-after metadata.
 RETRYABLE = frozenset({ErrorKind.QUEUE_FULL, ErrorKind.NOT_READY})
+# HTTP 401 names the scheme to use (RFC 6750).
+CHALLENGE = {"WWW-Authenticate": 'Bearer realm="grasp"'}
 
 
 class ServiceError(Exception):
@@ -77,7 +81,9 @@ class ServiceError(Exception):
         return {"error": {"code": self.kind.value, "message": self.message}}
 
     def http_headers(self) -> dict[str, str]:
-        """``Retry-After`` for the retryable kinds."""
+        """``Retry-After`` for the retryable kinds, ``WWW-Authenticate`` for a missing or wrong token."""
         if self.kind in RETRYABLE and self.retry_after_s is not None:
             return {"Retry-After": str(self.retry_after_s)}
+        if self.kind is ErrorKind.UNAUTHENTICATED:
+            return dict(CHALLENGE)
         return {}

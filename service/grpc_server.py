@@ -11,6 +11,9 @@
 * ``grpc.health.v1.Health`` answers from the detector's readiness (NOT_SERVING
   while loading or draining); server reflection lists all three services.
 * Keepalive settings let clients ping every 10 s or more without GOAWAY.
+* Security (``service.security``): TLS from the settings' certificate (mutual TLS with
+  ``grpc_client_ca_file``); with access tokens, every call but health needs ``authorization:
+  Bearer <token>`` metadata, else UNAUTHENTICATED.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 from service.detector import Detection, Detector, ObjectDetection
 from service.errors import RETRYABLE, ErrorKind, ServiceError
 from service.metrics import Metrics
+from service.security import ServerTls, TokenInterceptor, Tokens
 from service.settings import Settings
 
 SERVICE_NAME = grasp_pb2.DESCRIPTOR.services_by_name["GraspDetector"].full_name
@@ -239,17 +243,21 @@ class ReadinessHealth(health_pb2_grpc.HealthServicer):
             await asyncio.sleep(HEALTH_POLL_S)
 
 
-def create_server(address: str, detector: Detector, metrics: Metrics) -> tuple[grpc.aio.Server, int]:
+def create_server(address: str, detector: Detector, metrics: Metrics, tokens: Tokens | None = None,
+                  tls: ServerTls | None = None) -> tuple[grpc.aio.Server, int]:
     """An unstarted ``grpc.aio`` server bound to ``address`` (``host:0``: any port) and its port.
 
-    Call inside the event loop that will run it; start with ``await server.start()``
-    and stop gracefully with ``await server.stop(grace_s)``.
+    ``tls``: a TLS port (else plaintext); ``tokens``: every call but health needs one.  Call inside
+    the event loop that will run it; start with ``await server.start()`` and stop gracefully with
+    ``await server.stop(grace_s)``.
     """
-    server = grpc.aio.server(options=server_options(detector.settings))
+    interceptors = [TokenInterceptor(tokens, metrics)] if tokens is not None else []
+    server = grpc.aio.server(options=server_options(detector.settings), interceptors=interceptors)
     grasp_pb2_grpc.add_GraspDetectorServicer_to_server(GraspDetectorServicer(detector, metrics), server)
     health_pb2_grpc.add_HealthServicer_to_server(ReadinessHealth(detector), server)
     reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)
-    port = server.add_insecure_port(address)
+    port = (server.add_insecure_port(address) if tls is None
+            else server.add_secure_port(address, tls.grpc_credentials()))
     if not port:
         raise OSError(f"gRPC could not bind {address}")
     return server, port

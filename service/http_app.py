@@ -5,7 +5,9 @@ Routes: ``POST /grasps`` (``?object=NAME``: only grasps on that detected object)
 ``GET /v2/health/live``, ``GET /v2/health/ready``, ``GET /v2/models/{name}``,
 ``GET /v2/models/{name}/ready``, ``GET /metrics``; OpenAPI docs at ``/docs``.
 Errors are JSON ``{"error": {"code", "message"}}`` with the status from
-``service.errors.ERROR_TABLE``.
+``service.errors.ERROR_TABLE``.  With access tokens configured, ``/grasps*`` need
+``Authorization: Bearer <token>`` (``service.security.check_token``, else 401); health,
+metadata and ``/metrics`` stay open for probes and Prometheus.
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ import time
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import FastAPI, Header, Query, Request
+from fastapi import Depends, FastAPI, Header, Query, Request, Security
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, Response
+from fastapi.security import HTTPBearer
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.formparsers import MultiPartException
@@ -30,6 +33,7 @@ from service.errors import ErrorKind, ServiceError
 from service.images import check_media_type, media_type
 from service.metrics import Metrics
 from service.render import render_png
+from service.security import AUTHORIZATION, Tokens, check_token
 
 MULTIPART = "multipart/form-data"
 IMAGE_FIELD = "image"
@@ -143,8 +147,8 @@ def model_metadata(info: ModelInfo) -> dict[str, Any]:
     }
 
 
-def create_app(detector: Detector, metrics: Metrics) -> FastAPI:
-    """The FastAPI app over a started (or starting) detector."""
+def create_app(detector: Detector, metrics: Metrics, tokens: Tokens | None = None) -> FastAPI:
+    """The FastAPI app over a started (or starting) detector; ``tokens``: ``/grasps*`` need one."""
     settings = detector.settings
     app = FastAPI(title="Grasp detection service", version=__version__,
                   description="Parallel-jaw grasp detection over ONNX models (Bergamini et al. 2020).")
@@ -160,6 +164,14 @@ def create_app(detector: Detector, metrics: Metrics) -> FastAPI:
     async def _validation_error(_: Request, err: RequestValidationError) -> JSONResponse:
         problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
         return await _service_error(_, ServiceError(ErrorKind.INVALID_ARGUMENT, problems))
+
+    # Declared for the OpenAPI page (its Authorize button); the check reads the raw header itself.
+    bearer = HTTPBearer(auto_error=False, description="an access token (when the service has tokens on)")
+
+    async def require_token(request: Request, _: Annotated[object, Security(bearer)] = None) -> None:
+        check_token(tokens, request.headers.getlist(AUTHORIZATION))
+
+    guarded = [Depends(require_token)] if tokens is not None else []
 
     async def detect(request: Request, model: str | None, top_k: int | None, min_score: float | None,
                      scale: float | None, deadline_ms: float | None) -> Detection:
@@ -181,7 +193,7 @@ def create_app(detector: Detector, metrics: Metrics) -> FastAPI:
             data = await read_image(request, settings.max_body_bytes)
             return await detector.detect_object(data, params, name, rule, deadline, started)
 
-    @app.post("/grasps", openapi_extra={"requestBody": IMAGE_BODY},
+    @app.post("/grasps", openapi_extra={"requestBody": IMAGE_BODY}, dependencies=guarded,
               summary="Ranked grasps of one image, in its pixels (optionally only on a named object)")
     async def grasps(request: Request, model: ModelQ = None, top_k: TopKQ = None, min_score: MinScoreQ = None,
                      scale: ScaleQ = None, deadline_ms: DeadlineH = None, object: ObjectQ = None,  # noqa: A002
@@ -200,6 +212,7 @@ def create_app(detector: Detector, metrics: Metrics) -> FastAPI:
                 "classes": list(detector.object_classes), "rules": list(RULES)}
 
     @app.post("/grasps/render", openapi_extra={"requestBody": IMAGE_BODY}, response_class=Response,
+              dependencies=guarded,
               responses={200: {"content": {"image/png": {}}}},
               summary="The image with its grasps drawn (PNG)")
     async def grasps_render(request: Request, model: ModelQ = None, top_k: TopKQ = None,

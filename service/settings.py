@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 # The shipped models: the repository's models/ folder, found from this package, not the CWD.
@@ -71,3 +71,23 @@ class Settings(BaseSettings):
 
     # Shutdown
     shutdown_grace_s: float = Field(10.0, ge=0, description="SIGTERM: time to finish in-flight work")
+
+    # Security: TLS, mutual TLS on gRPC, bearer tokens (all off by default; docs/SERVICE.md#security).
+    tls_cert_file: Path | None = Field(
+        None, description="PEM server certificate (chain first): HTTPS and gRPC over TLS; None: plaintext")
+    tls_key_file: Path | None = Field(None, description="PEM private key of tls_cert_file")
+    grpc_client_ca_file: Path | None = Field(
+        None, description="mutual TLS on gRPC: refuse clients without a certificate signed by this PEM CA")
+    access_tokens: SecretStr | None = Field(
+        None, description="comma-separated bearer tokens; with these or access_tokens_file, /grasps* and "
+        "every gRPC call but health need one (Authorization: Bearer <token>)")
+    access_tokens_file: Path | None = Field(
+        None, description="bearer tokens, one per line (# comments); re-read within a second of a change")
+
+    @model_validator(mode="after")
+    def _security_settings_agree(self) -> Settings:
+        if (self.tls_cert_file is None) != (self.tls_key_file is None):
+            raise ValueError("tls_cert_file and tls_key_file go together")
+        if self.grpc_client_ca_file is not None and self.tls_cert_file is None:
+            raise ValueError("grpc_client_ca_file (mutual TLS) needs tls_cert_file and tls_key_file")
+        return self

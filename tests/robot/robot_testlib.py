@@ -74,6 +74,7 @@ class FakeDetector(grasp_pb2_grpc.GraspDetectorServicer):
         self.fail_nth: set[int] = set()  # the n-th frames received (1-based) get a FrameError
         self.scales: list[float] = []
         self.frame_ids: list[int] = []
+        self.tamper = None  # a function changing each result before it is sent (an untrustworthy server)
 
     def _result(self, frame: grasp_pb2.Frame) -> grasp_pb2.GraspResult:
         self.scales.append(frame.scale)
@@ -100,10 +101,16 @@ class FakeDetector(grasp_pb2_grpc.GraspDetectorServicer):
             objects=[grasp_pb2.DetectedObject(label=lab, score=s, box=list(b)) for lab, s, b in self.objects],
         )
 
+    def _answer(self, frame: grasp_pb2.Frame) -> grasp_pb2.GraspResult:
+        result = self._result(frame)
+        if self.tamper is not None:
+            self.tamper(result)
+        return result
+
     def Detect(self, request, context):
         if self.delay_s:
             time.sleep(self.delay_s)
-        return self._result(request)
+        return self._answer(request)
 
     def DetectStream(self, request_iterator, context):
         self.streams += 1
@@ -112,11 +119,12 @@ class FakeDetector(grasp_pb2_grpc.GraspDetectorServicer):
                 time.sleep(0.01)
             if not context.is_active():
                 return
-            yield self._result(frame)
+            yield self._answer(frame)
 
 
-def serve(servicer: FakeDetector, port: int = 0) -> tuple[grpc.Server, int]:
-    """Start a real gRPC server on 127.0.0.1 (any free port when 0)."""
+def serve(servicer: FakeDetector, port: int = 0,
+          credentials: grpc.ServerCredentials | None = None) -> tuple[grpc.Server, int]:
+    """Start a real gRPC server on 127.0.0.1 (any free port when 0); TLS with ``credentials``."""
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=4),
         options=[
@@ -127,7 +135,9 @@ def serve(servicer: FakeDetector, port: int = 0) -> tuple[grpc.Server, int]:
         ],
     )
     grasp_pb2_grpc.add_GraspDetectorServicer_to_server(servicer, server)
-    bound = server.add_insecure_port(f"127.0.0.1:{port}")
+    address = f"127.0.0.1:{port}"
+    bound = (server.add_insecure_port(address) if credentials is None
+             else server.add_secure_port(address, credentials))
     if bound == 0:
         raise RuntimeError(f"cannot bind 127.0.0.1:{port}")
     server.start()
