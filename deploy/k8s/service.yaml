@@ -8,13 +8,15 @@
 # calls: through a ClusterIP a robot's channel (and each of its streams) stays pinned to one pod, and
 # new pods added by the autoscaler get no traffic from existing clients.  Either
 #   * clients use this headless name with client-side round robin:
-#       grpc.insecure_channel("dns:///grasp-grpc.<namespace>.svc.cluster.local:50051",
-#                             options=[("grpc.lb_policy_name", "round_robin")])
+#       grpc.secure_channel("dns:///grasp-grpc.<namespace>.svc.cluster.local:50051", credentials,
+#                           options=[("grpc.lb_policy_name", "round_robin")])
 #     (and a bounded grpc.max_connection_age_ms on the server side, or a periodic re-resolve, to pick up
 #     new pods), or
 #   * an L7 proxy that balances per call (Envoy, an Ingress with a gRPC backend, or a service mesh such
 #     as Linkerd/Istio) sits in front of the ClusterIP Service.
 # A DetectStream is one call: it stays on one pod for its lifetime either way (its frames are ordered).
+# Both ports speak TLS (deployment.yaml), so no appProtocol: kubernetes.io/h2c (that is plaintext
+# HTTP/2); an L7 proxy in front must originate TLS to the pods, with a client certificate for gRPC.
 apiVersion: v1
 kind: Service
 metadata:
@@ -34,7 +36,6 @@ spec:
       port: 50051
       targetPort: grpc
       protocol: TCP
-      appProtocol: kubernetes.io/h2c
 ---
 apiVersion: v1
 kind: Service
@@ -51,4 +52,3 @@ spec:
       port: 50051
       targetPort: grpc
       protocol: TCP
-      appProtocol: kubernetes.io/h2c

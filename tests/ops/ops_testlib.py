@@ -92,11 +92,13 @@ def spawn(cmd: list[str], log: Path, env: dict[str, str] | None = None) -> Proce
 
 
 def wait_http(url: str, process: Process, timeout_s: float = START_TIMEOUT_S) -> None:
-    """Poll ``url`` until it answers 200; fail with the process log if it dies or time runs out."""
+    """Poll ``url`` until it answers 200; fail with the process log if it dies or time runs out.
+
+    An ``https`` URL is asked as kubelet's probes ask: without verifying the certificate."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         with contextlib.suppress(httpx.HTTPError):
-            if httpx.get(url, timeout=2).status_code == 200:
+            if httpx.get(url, timeout=2, verify=False).status_code == 200:
                 return
         if not process.alive():
             raise RuntimeError(f"{process.proc.args[0]} exited ({process.proc.returncode}):\n{process.log_tail()}")
@@ -115,7 +117,8 @@ class ServiceProcess:
 
     @property
     def url(self) -> str:
-        return f"http://127.0.0.1:{self.http_port}"
+        scheme = "https" if self.env.get("GRASP_TLS_CERT_FILE") else "http"
+        return f"{scheme}://127.0.0.1:{self.http_port}"
 
     @property
     def grpc_target(self) -> str:

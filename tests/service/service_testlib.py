@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import io
+import ssl
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -43,7 +44,8 @@ class Running:
 
     @property
     def url(self) -> str:
-        return f"http://127.0.0.1:{self.service.http_port}"
+        scheme = "https" if self.service.tls is not None else "http"
+        return f"{scheme}://127.0.0.1:{self.service.http_port}"
 
     @property
     def grpc_target(self) -> str:
@@ -72,10 +74,13 @@ async def wait_until_async(predicate: Callable[[], object], what: str, timeout_s
         await asyncio.sleep(POLL_S / 4)
 
 
-def wait_ready(url: str, alive: Callable[[], bool], timeout_s: float = START_TIMEOUT_S) -> None:
-    """Poll ``/v2/health/ready`` until 200; fail if ``alive()`` turns false or time runs out."""
+def wait_ready(url: str, alive: Callable[[], bool], timeout_s: float = START_TIMEOUT_S,
+               ca: Path | None = None) -> None:
+    """Poll ``/v2/health/ready`` until 200 (over TLS verified against ``ca`` when given); fail if
+    ``alive()`` turns false or time runs out."""
     end = time.monotonic() + timeout_s
-    with httpx.Client(base_url=url) as client:
+    verify = ssl.create_default_context(cafile=ca) if ca is not None else True
+    with httpx.Client(base_url=url, verify=verify) as client:
         while time.monotonic() < end:
             if client.get("/v2/health/ready").status_code == 200:
                 return
@@ -86,15 +91,17 @@ def wait_ready(url: str, alive: Callable[[], bool], timeout_s: float = START_TIM
 
 
 @contextlib.contextmanager
-def running(settings: Settings) -> Iterator[Running]:
-    """Start a real service (HTTP + gRPC on loopback) and wait until it is ready; stop it after."""
+def running(settings: Settings, ca: Path | None = None) -> Iterator[Running]:
+    """Start a real service (HTTP + gRPC on loopback) and wait until it is ready; stop it after.
+
+    ``ca``: the CA of the service's certificate, when the settings turn TLS on."""
     service = Service(settings)
     thread = threading.Thread(target=service.serve, args=(False,), daemon=True,
                               name="service-under-test")
     thread.start()
     assert service.listening.wait(START_TIMEOUT_S), "the service did not start listening"
     run = Running(service, thread)
-    wait_ready(run.url, thread.is_alive)
+    wait_ready(run.url, thread.is_alive, ca=ca)
     try:
         yield run
     finally:
