@@ -46,8 +46,10 @@ ENV PATH=/opt/venv/bin:$PATH \
 WORKDIR /app
 USER ${UID}:${UID}
 EXPOSE 8000 50051
-# Ready only once the models are loaded and warm, and not while draining after SIGTERM.
+# Ready only once the models are loaded and warm, and not while draining after SIGTERM.  With
+# GRASP_TLS_CERT_FILE set it asks over HTTPS without verifying (loopback: the certificate names the
+# service, not 127.0.0.1), as kubelet's probes do.
 HEALTHCHECK --interval=10s --timeout=3s --start-period=60s --retries=3 \
-  CMD ["python3", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:' + os.environ.get('GRASP_HTTP_PORT', '8000') + '/v2/health/ready', timeout=2)"]
+  CMD ["python3", "-c", "import os, ssl, urllib.request; tls = bool(os.environ.get('GRASP_TLS_CERT_FILE')); urllib.request.urlopen(('https' if tls else 'http') + '://127.0.0.1:' + os.environ.get('GRASP_HTTP_PORT', '8000') + '/v2/health/ready', timeout=2, context=ssl._create_unverified_context() if tls else None)"]
 STOPSIGNAL SIGTERM
 ENTRYPOINT ["python3", "-m", "service"]

@@ -24,9 +24,10 @@ from pathlib import Path
 
 import httpx
 import pytest
-from ops_testlib import REPO, ServiceProcess, camera_jpeg, free_port
+from ops_testlib import REPO, SERVICE_ENV, ServiceProcess, camera_jpeg, free_port, service_process
 
 from service.settings import Settings
+from tests.tls_testlib import make_pki
 
 DOCKERFILE = REPO / "Dockerfile"
 DOCKERIGNORE = REPO / ".dockerignore"
@@ -145,6 +146,20 @@ def test_healthcheck_command_works_against_a_real_service(ops_service: ServicePr
     down = subprocess.run(run, env={**os.environ, "GRASP_HTTP_PORT": str(free_port())},
                           capture_output=True, timeout=HEALTHCHECK_TIMEOUT_S, check=False)
     assert down.returncode != 0
+
+
+def test_healthcheck_command_works_with_tls_on(ops_models_dir: Path, tmp_path: Path) -> None:
+    pki = make_pki(tmp_path / "pki")
+    env = {**SERVICE_ENV, "GRASP_TLS_CERT_FILE": str(pki.server_cert), "GRASP_TLS_KEY_FILE": str(pki.server_key),
+           "GRASP_ACCESS_TOKENS": pki.tokens[0]}
+    run = [sys.executable, *healthcheck_argv()[1:]]
+    with service_process(ops_models_dir, tmp_path / "service.log", env) as svc:
+        ok = subprocess.run(run, env={**os.environ, **env, "GRASP_HTTP_PORT": str(svc.http_port)},
+                            capture_output=True, timeout=HEALTHCHECK_TIMEOUT_S, check=False)
+        assert ok.returncode == 0, ok.stderr
+        plain = subprocess.run(run, env={**os.environ, "GRASP_HTTP_PORT": str(svc.http_port)},
+                               capture_output=True, timeout=HEALTHCHECK_TIMEOUT_S, check=False)
+        assert plain.returncode != 0  # the TLS port does not answer plaintext: the check above can fail
 
 
 def test_installs_the_serve_extra_only_and_no_torch() -> None:
