@@ -12,6 +12,9 @@ b. ``POST /grasps`` with 640x480 JPEG frames at the default scale, closed loop a
    and the ratio in (d) then run on the service's default one (``parallel``);
 c. 2x overload: open-loop arrivals at twice the knee throughput; latency of
    accepted and of rejected (429) requests from their intended send time;
+e. with ``--tls-dir DIR`` (``ca.crt``, ``server.crt``, ``server.key``, as docs/SERVICE.md#security
+   makes them): (b) once more on the default configuration over HTTPS with a bearer token, beside
+   the plaintext sweep, and (a) over TLS with the token;
 d. with ``--baseline-checkpoint CKPT``: the naive baseline, one image at a time,
    no batching, torch eager on that checkpoint (decode, frame, forward, rank in
    one loop), and the service serving the ONNX export of the *same* checkpoint
@@ -34,7 +37,9 @@ import io
 import json
 import os
 import re
+import secrets
 import signal
+import ssl
 import subprocess
 import sys
 import tempfile
@@ -60,7 +65,7 @@ CORNELL = REPO.parent / "shared" / "data" / "cornell-crops"
 FRAME_W, FRAME_H = 640, 480
 JPEG_QUALITY = 90
 N_FRAMES = 16
-LISTENING = re.compile(r"listening: HTTP on http://([\d.]+):(\d+) .* gRPC on ([\d.]+):(\d+)")
+LISTENING = re.compile(r"listening: HTTP on (https?)://([\d.]+):(\d+) .* gRPC on ([\d.]+):(\d+)")
 START_TIMEOUT_S = 120.0
 KNEE_FRACTION = 0.95
 OVERLOAD_FACTOR = 2.0
@@ -123,10 +128,47 @@ def camera_frames() -> list[bytes]:
     return frames
 
 
-class Server:
-    """``python -m service`` on free loopback ports."""
+@dataclass(frozen=True)
+class Tls:
+    """TLS on both ports and a bearer token: the server's files and what the clients need."""
 
-    def __init__(self, models_dir: Path, env: dict[str, str]) -> None:
+    folder: Path
+    token: str
+
+    @classmethod
+    def from_folder(cls, folder: Path) -> Tls:
+        for name in ("ca.crt", "server.crt", "server.key"):
+            if not (folder / name).is_file():
+                raise SystemExit(f"--tls-dir {folder}: no {name} (docs/SERVICE.md#security makes them)")
+        return cls(folder, secrets.token_urlsafe(32))
+
+    def server_env(self) -> dict[str, str]:
+        return {"GRASP_TLS_CERT_FILE": str(self.folder / "server.crt"),
+                "GRASP_TLS_KEY_FILE": str(self.folder / "server.key"), "GRASP_ACCESS_TOKENS": self.token}
+
+    def ssl_context(self) -> ssl.SSLContext:
+        return ssl.create_default_context(cafile=self.folder / "ca.crt")
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"}
+
+    def grpc_credentials(self) -> grpc.ChannelCredentials:
+        return grpc.composite_channel_credentials(
+            grpc.ssl_channel_credentials((self.folder / "ca.crt").read_bytes()),
+            grpc.access_token_call_credentials(self.token))
+
+
+def _verify(tls: Tls | None) -> ssl.SSLContext | bool:
+    return tls.ssl_context() if tls else True
+
+
+class Server:
+    """``python -m service`` on free loopback ports (TLS and a token with ``tls``)."""
+
+    def __init__(self, models_dir: Path, env: dict[str, str], tls: Tls | None = None) -> None:
+        self.tls = tls
+        env = {**env, **(tls.server_env() if tls else {})}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "service", "--models", str(models_dir), "--host", "127.0.0.1",
              "--http-port", "0", "--grpc-port", "0"],
@@ -140,8 +182,8 @@ class Server:
             for line in self.proc.stdout:
                 self.log.append(line)
                 if m := LISTENING.search(line):
-                    self.url = f"http://{m.group(1)}:{m.group(2)}"
-                    self.grpc_target = f"{m.group(3)}:{m.group(4)}"
+                    self.url = f"{m.group(1)}://{m.group(2)}:{m.group(3)}"
+                    self.grpc_target = f"{m.group(4)}:{m.group(5)}"
                     found.set()
 
         threading.Thread(target=pump, daemon=True).start()
@@ -149,7 +191,7 @@ class Server:
             self.stop()
             raise RuntimeError("the service did not start:\n" + "".join(self.log))
         end = time.monotonic() + START_TIMEOUT_S
-        with httpx.Client(base_url=self.url) as c:
+        with httpx.Client(base_url=self.url, verify=_verify(tls)) as c:
             while c.get("/v2/health/ready").status_code != 200:
                 if time.monotonic() > end or self.proc.poll() is not None:
                     self.stop()
@@ -165,9 +207,9 @@ class Server:
                 self.proc.kill()
 
 
-def request_buckets(url: str) -> dict[tuple[str, str], dict[float, float]]:
+def request_buckets(url: str, tls: Tls | None = None) -> dict[tuple[str, str], dict[float, float]]:
     """The server's own request-latency histogram: (route, status) -> {upper bound s: cumulative count}."""
-    with httpx.Client(base_url=url) as c:
+    with httpx.Client(base_url=url, verify=_verify(tls)) as c:
         text = c.get("/metrics").text
     out: dict[tuple[str, str], dict[float, float]] = {}
     for family in text_string_to_metric_families(text):
@@ -204,10 +246,14 @@ def server_quantiles(before: dict, after: dict, route: str, status: str) -> dict
 # ------------------------------------------------------------------ (a) gRPC stream
 
 
-def stream_run(target: str, frames: list[bytes], fps: float, seconds: float, model: str, pid: int) -> dict:
-    """One DetectStream at ``fps``: latency from each frame's intended send time to its result."""
+def stream_run(target: str, frames: list[bytes], fps: float, seconds: float, model: str, pid: int,
+               tls: Tls | None = None) -> dict:
+    """One DetectStream at ``fps`` (over TLS with the token with ``tls``): latency from each frame's
+    intended send time to its result."""
     n = int(fps * seconds)
-    with grpc.insecure_channel(target) as channel:
+    channel = (grpc.secure_channel(target, tls.grpc_credentials()) if tls
+               else grpc.insecure_channel(target))
+    with channel:
         stub = grasp_pb2_grpc.GraspDetectorStub(channel)
         # Warm the channel and the stream path first.
         list(stub.DetectStream(iter([grasp_pb2.Frame(frame_id=i, image=frames[0], model=model)
@@ -250,13 +296,14 @@ def stream_run(target: str, frames: list[bytes], fps: float, seconds: float, mod
 # ------------------------------------------------------------------ (b) HTTP closed loop
 
 
-async def closed_loop(url: str, frames: list[bytes], concurrency: int, seconds: float, pid: int) -> dict:
-    client = rawhttp.Client(url, concurrency)
+async def closed_loop(url: str, frames: list[bytes], concurrency: int, seconds: float, pid: int,
+                      tls: Tls | None = None) -> dict:
+    client = rawhttp.Client(url, concurrency, tls.ssl_context() if tls else None, tls.headers if tls else None)
     try:
         await asyncio.gather(*[client.post("/grasps", frames[0], JPEG) for _ in range(max(concurrency, 2))])
         lat: list[float] = []
         codes: Counter = Counter()
-        before = request_buckets(url)
+        before = request_buckets(url, tls)
         cpu0, client_cpu0 = cpu_seconds(pid), time.process_time()
         t0 = time.perf_counter()
         end = t0 + seconds
@@ -279,11 +326,12 @@ async def closed_loop(url: str, frames: list[bytes], concurrency: int, seconds: 
     return {"concurrency": concurrency, "seconds": round(elapsed, 2), "codes": dict(codes),
             "throughput_per_s": round(codes[200] / elapsed, 1), "latency": percentiles(lat),
             "server_cpu": cpu_cost(cpu, codes[200]), "client_cpu": cpu_cost(client_cpu, sum(codes.values())),
-            "server_latency": server_quantiles(before, request_buckets(url), "/grasps", "200")}
+            "server_latency": server_quantiles(before, request_buckets(url, tls), "/grasps", "200")}
 
 
-def sweep(url: str, frames: list[bytes], levels: list[int], seconds: float, pid: int) -> dict:
-    runs = [asyncio.run(closed_loop(url, frames, c, seconds, pid)) for c in levels]
+def sweep(url: str, frames: list[bytes], levels: list[int], seconds: float, pid: int,
+          tls: Tls | None = None) -> dict:
+    runs = [asyncio.run(closed_loop(url, frames, c, seconds, pid, tls)) for c in levels]
     best = max(r["throughput_per_s"] for r in runs)
     knee = next(r for r in runs if r["throughput_per_s"] >= KNEE_FRACTION * best)
     return {"runs": runs, "best_throughput_per_s": best, "knee": knee}
@@ -395,6 +443,7 @@ class Args:
     baseline_seconds: float
     engines: list[str]
     out: Path
+    tls_dir: Path | None
 
 
 def parse_args(argv: list[str] | None) -> Args:
@@ -410,10 +459,12 @@ def parse_args(argv: list[str] | None) -> Args:
     p.add_argument("--baseline-seconds", type=float, default=10.0)
     p.add_argument("--engines", default="parallel,batch", help=f"comma list of {sorted(ENGINES)}")
     p.add_argument("--out", type=Path, default=REPO / "runs" / "bench" / "service.json")
+    p.add_argument("--tls-dir", type=Path, help="folder with ca.crt, server.crt, server.key: also measure the "
+                   "default configuration over HTTPS / TLS with a bearer token")
     a = p.parse_args(argv)
     return Args(a.models, a.baseline_checkpoint, a.stream_seconds, a.stream_fps, a.http_seconds,
                 [int(c) for c in a.concurrency.split(",")], a.overload_seconds, a.baseline_seconds,
-                a.engines.split(","), a.out)
+                a.engines.split(","), a.out, a.tls_dir)
 
 
 def model_versions(url: str) -> dict[str, str]:
@@ -463,6 +514,20 @@ def run(args: Args) -> dict:
             report["overload"] = asyncio.run(open_loop(server.url, frames, rate, args.overload_seconds))
         finally:
             server.stop()
+        if args.tls_dir:
+            tls = Tls.from_folder(args.tls_dir)
+            server = Server(models_dir, {**ENGINES[load_engine], "GRASP_DEFAULT_MODEL": model}, tls)
+            try:
+                print(f"[{load_engine}, TLS + token] HTTPS closed loop {args.concurrency} x {args.http_seconds} s "
+                      "...", flush=True)
+                report["https"] = sweep(server.url, frames, args.concurrency, args.http_seconds, server.proc.pid,
+                                        tls)
+                print(f"[{load_engine}, TLS + token] gRPC stream {args.stream_fps} FPS x {args.stream_seconds} s "
+                      "...", flush=True)
+                report["stream_tls"] = stream_run(server.grpc_target, frames, args.stream_fps, args.stream_seconds,
+                                                  model, server.proc.pid, tls)
+            finally:
+                server.stop()
         if args.baseline_checkpoint:
             print(f"torch eager baseline x {args.baseline_seconds} s ...", flush=True)
             base = torch_baseline(args.baseline_checkpoint, frames, args.baseline_seconds)
@@ -479,7 +544,10 @@ def run(args: Args) -> dict:
 
 def summary(report: dict) -> str:
     lines = [f"models: {report['models']}"]
-    for engine, sw in report["sweeps"].items():
+    sweeps = dict(report["sweeps"])
+    if "https" in report:
+        sweeps[f"{report['load_engine']}, HTTPS + token"] = report["https"]
+    for engine, sw in sweeps.items():
         for r in sw["runs"]:
             lat = r["latency"]
             lines.append(f"[{engine}] c={r['concurrency']:>2}: {r['throughput_per_s']:6.1f}/s  p50 {lat.get('p50_ms')} "
@@ -488,11 +556,14 @@ def summary(report: dict) -> str:
                          f"{r['server_cpu']['cpu_ms_per_request']} ms/req, client CPU "
                          f"{r['client_cpu']['cpu_ms_per_request']} ms/req")
         lines.append(f"[{engine}] knee at c={sw['knee']['concurrency']}: {sw['knee']['throughput_per_s']}/s")
-    s = report["stream"]
-    lat = s["latency_from_intended_send"]
-    lines.append(f"stream {s['fps']} FPS x {s['seconds']} s: p50 {lat.get('p50_ms')} p99 {lat.get('p99_ms')} ms, "
-                 f"dropped {s['dropped_by_server']}, missing {s['missing']}, errors {s['errors']}, server CPU "
-                 f"{s['server_cpu']['cpu_ms_per_request']} ms/frame")
+    for name, key in (("stream", "stream"), ("stream TLS + token", "stream_tls")):
+        if key not in report:
+            continue
+        s = report[key]
+        lat = s["latency_from_intended_send"]
+        lines.append(f"{name} {s['fps']} FPS x {s['seconds']} s: p50 {lat.get('p50_ms')} p99 {lat.get('p99_ms')} ms, "
+                     f"dropped {s['dropped_by_server']}, missing {s['missing']}, errors {s['errors']}, server CPU "
+                     f"{s['server_cpu']['cpu_ms_per_request']} ms/frame")
     o = report["overload"]
     lines.append(f"overload {o['offered_per_s']}/s: accepted {o['accepted_per_s']}/s p99 "
                  f"{o['accepted_latency_from_intended_send'].get('p99_ms')} ms; rejected p99 "

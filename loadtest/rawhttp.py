@@ -2,13 +2,16 @@
 
 httpx costs about 3 ms of CPU per request on this machine, a fifth of the server's own cost, on the
 same two cores; in an open-loop run at 200 requests/s it fell a second behind its send schedule.
-This client does only what a benchmark needs (Content-Length bodies, keep-alive, no TLS, no
-redirects, no chunked encoding), like ``wrk`` does, so the load generator stays out of the figures.
+This client does only what a benchmark needs (Content-Length bodies, keep-alive, optional TLS and
+fixed extra headers such as ``Authorization``, no redirects, no chunked encoding), like ``wrk`` does,
+so the load generator stays out of the figures.
 """
 
 from __future__ import annotations
 
 import asyncio
+import ssl
+from collections.abc import Mapping
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
@@ -57,13 +60,18 @@ class _Connection:
 
 
 class Client:
-    """POSTs to one ``http://host:port`` over up to ``max_connections`` reused connections."""
+    """POSTs to one ``http://host:port`` (or ``https://`` with ``ssl_context``) over up to
+    ``max_connections`` reused connections, each request with the fixed ``headers``."""
 
-    def __init__(self, base_url: str, max_connections: int) -> None:
+    def __init__(self, base_url: str, max_connections: int, ssl_context: ssl.SSLContext | None = None,
+                 headers: Mapping[str, str] | None = None) -> None:
         url = urlsplit(base_url)
-        if url.scheme != "http" or not url.hostname:
-            raise ValueError(f"expected http://host:port, got {base_url!r}")
-        self.host, self.port = url.hostname, url.port or 80
+        if url.scheme not in ("http", "https") or not url.hostname or (url.scheme == "https") != (
+                ssl_context is not None):
+            raise ValueError(f"expected http://host:port, or https://host:port with an SSL context, got {base_url!r}")
+        self.host, self.port = url.hostname, url.port or (443 if ssl_context else 80)
+        self._ssl = ssl_context
+        self._extra = "".join(f"{k}: {v}\r\n" for k, v in (headers or {}).items())
         self._idle: list[_Connection] = []
         self._slots = asyncio.Semaphore(max_connections)
 
@@ -74,7 +82,7 @@ class Client:
         arrives; that request is sent once more on a new connection, as browsers and httpx do.
         """
         head = (f"POST {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\nContent-Type: {content_type}\r\n"
-                f"Content-Length: {len(body)}\r\n\r\n").encode("latin-1")
+                f"Content-Length: {len(body)}\r\n{self._extra}\r\n").encode("latin-1")
         async with self._slots:
             async with asyncio.timeout(timeout_s):
                 while self._idle:
@@ -83,7 +91,8 @@ class Client:
                         return await self._exchange(conn, head, body)
                     except _StaleConnection:
                         continue
-                conn = _Connection(*await asyncio.open_connection(self.host, self.port, limit=MAX_HEADER_BYTES))
+                conn = _Connection(*await asyncio.open_connection(self.host, self.port, limit=MAX_HEADER_BYTES,
+                                                                  ssl=self._ssl))
                 try:
                     return await self._exchange(conn, head, body)
                 except _StaleConnection as e:
