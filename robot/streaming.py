@@ -131,8 +131,8 @@ def open_channel(s: StreamSettings, creds: grpc.ChannelCredentials | None) -> gr
 
 
 def _not_reachable(s: StreamSettings) -> str:
-    why = (" over TLS verified against its CA (a plaintext server, or a certificate another CA signed, "
-           "never connects)" if s.ca_file else "")
+    why = (" over TLS verified against its CA (a plaintext server, a server certificate another CA signed, "
+           "or a client certificate the server wants and did not get never connects)" if s.ca_file else "")
     return f"grasp service at {s.target} not reachable{why} within {s.connect_timeout_s} s"
 
 

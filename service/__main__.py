@@ -35,12 +35,18 @@ def parse_args(argv: list[str] | None) -> dict:
     return {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None}
 
 
+def describe(err: ValidationError) -> str:
+    """One line per problem, without the input values (they may hold an access token)."""
+    return "\n".join(f"  {'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
+                     for e in err.errors(include_url=False, include_input=False))
+
+
 def main(argv: list[str] | None = None) -> int:
     overrides = parse_args(argv)
     try:
         settings = Settings(**overrides)
     except ValidationError as e:
-        print(f"grasp-service: bad settings:\n{e}")
+        print(f"grasp-service: bad settings:\n{describe(e)}")
         return EXIT_BAD_CONFIG
     logging.basicConfig(level=settings.log_level.upper(), format=LOG_FORMAT)
     log = logging.getLogger("service")

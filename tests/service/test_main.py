@@ -160,6 +160,17 @@ def test_bad_configuration_exits_with_a_clear_message(args, words):
     assert words in out.stdout + out.stderr
 
 
+def test_bad_settings_never_print_a_token():
+    token = "a-secret-token-" + "z" * 20
+    for bad, words in (({"GRASP_TLS_CERT_FILE": "/no/key/given.pem"}, "go together"),
+                       ({"GRASP_HTTP_PORT": "99999"}, "http_port")):
+        env = {**os.environ, "GRASP_ACCESS_TOKENS": token, **bad}
+        out = subprocess.run([sys.executable, "-m", "service"], capture_output=True, text=True, timeout=120,
+                             env=env)
+        assert out.returncode == 2 and words in out.stdout
+        assert token[:12] not in out.stdout + out.stderr and token[-12:] not in out.stdout + out.stderr
+
+
 def test_port_in_use_exits_with_a_clear_message(models_dir):
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
