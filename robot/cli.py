@@ -4,9 +4,9 @@
 * ``robot run``    -- continuous: a ``DetectStream`` per camera, pick whenever a fresh grasp qualifies;
 * ``robot check-calibration`` -- project the surveyed points and report the errors.
 
-Exit codes: 0 done; 1 pick failed / calibration outside tolerance; 2 bad calibration or
-arguments; 3 service unavailable; 4 robot unavailable; 5 refused (no grasp qualifies,
-safety) -- nothing moved.
+Exit codes: 0 done; 1 pick failed / calibration outside tolerance; 2 bad calibration,
+arguments or security settings; 3 service unavailable (or unverified, or answering another
+frame); 4 robot unavailable; 5 refused (no grasp qualifies, safety) -- nothing moved.
 """
 
 from __future__ import annotations
