@@ -13,10 +13,49 @@ import json
 import sys
 from pathlib import Path
 
-from sim.defaults import DEFAULT_ANTIPODAL, DEFAULT_RANDOM, EVAL_OBJECTS, TRAIN_OBJECTS
+from sim.defaults import (
+    CAMERA_HEIGHT_RANGE,
+    DEFAULT_ANTIPODAL,
+    DEFAULT_RANDOM,
+    ENGINES,
+    EVAL_OBJECTS,
+    TRAIN_OBJECTS,
+)
 from sim.physics import PHYSICS_MODES
 
-MAX_WORKERS = 2  # this machine has 2 cores shared with training
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def float_range(text: str) -> tuple[float, float]:
+    """argparse type: ``LO-HI`` (or one value ``X`` for ``X-X``) of non-negative numbers."""
+    parts = text.split("-")
+    try:
+        lo, hi = (float(parts[0]), float(parts[-1])) if len(parts) in (1, 2) else (None, None)
+    except ValueError:
+        lo = hi = None
+    if lo is None or hi is None or lo > hi:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a range LO-HI with LO <= HI, e.g. 0.5-2.0")
+    return lo, hi
+
+
+def fraction(text: str) -> float:
+    """argparse type: a number within 0-1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be within 0-1, got {value}")
+    return value
 
 
 def _add_scene_options(p: argparse.ArgumentParser, objects: str) -> None:
@@ -51,7 +90,47 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--max-objects", type=int, default=6)
     g.add_argument("--antipodal", type=int, default=DEFAULT_ANTIPODAL, help="antipodal candidates per object")
     g.add_argument("--random", type=int, default=DEFAULT_RANDOM, help="random candidates per object")
-    g.add_argument("--workers", type=int, default=1, help=f"worker processes (at most {MAX_WORKERS})")
+    g.add_argument(
+        "--object-scale",
+        type=float_range,
+        default=(1.0, 1.0),
+        metavar="LO-HI",
+        help="multiplier of every object's scale, log-uniform per object, e.g. 0.5-2.0 (default 1: "
+        "random_urdfs x0.55-0.8, named objects and tools their own size)",
+    )
+    g.add_argument(
+        "--camera-height",
+        type=float_range,
+        default=CAMERA_HEIGHT_RANGE,
+        metavar="LO-HI",
+        help="camera height above the table in metres, uniform, within 0.3-1.2 (default "
+        f"{CAMERA_HEIGHT_RANGE[0]:.2f}-{CAMERA_HEIGHT_RANGE[1]:.2f}; randomised scenes only)",
+    )
+    g.add_argument(
+        "--tools",
+        type=fraction,
+        default=0.0,
+        metavar="FRACTION",
+        help="probability that an object is a procedural tool (hammer, screwdriver, wrench, pliers, "
+        "spanner, file) instead of a random_urdfs object (default 0)",
+    )
+    g.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="local",
+        help="local: worker processes on this machine; ray: Ray tasks (pip install '.[cluster]')",
+    )
+    g.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="local: worker processes (default: one per CPU); ray: tasks at a time (default: the cluster's CPUs)",
+    )
+    g.add_argument(
+        "--ray-address",
+        default=None,
+        help="Ray cluster to join (e.g. auto, ray://head:10001); default: a local Ray instance (--engine ray)",
+    )
     _add_scene_options(g, TRAIN_OBJECTS)
     g.set_defaults(func=_generate)
 
@@ -80,6 +159,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
+    from sim.engines import EngineError
     from sim.generate import GenerateConfig, generate
     from sim.objects import ReservedObjectError
 
@@ -93,11 +173,15 @@ def _generate(args: argparse.Namespace) -> int:
         randomise=not args.no_randomise,
         n_antipodal=args.antipodal,
         n_random=args.random,
+        object_scale=args.object_scale,
+        camera_height=args.camera_height,
+        tool_fraction=args.tools,
     )
-    workers = max(1, min(args.workers, MAX_WORKERS))
     try:
-        summary = generate(cfg, args.out, workers=workers, progress=not args.quiet)
-    except (ReservedObjectError, ValueError) as exc:
+        summary = generate(
+            cfg, args.out, args.workers, not args.quiet, engine=args.engine, ray_address=args.ray_address
+        )
+    except (ReservedObjectError, ValueError, EngineError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({k: v for k, v in summary.items() if k != "config"}))

@@ -4,3 +4,5 @@ DEFAULT_ANTIPODAL = 8  # antipodal candidates per object
 DEFAULT_RANDOM = 4  # random candidates per object
 TRAIN_OBJECTS = "0-899"  # the only objects data generation accepts
 EVAL_OBJECTS = "900-999"  # held-out random_urdfs: the default of evaluate
+CAMERA_HEIGHT_RANGE = (0.60, 0.70)  # m above the table, randomised scenes (sim.randomise)
+ENGINES = ("local", "ray")  # how sim generate runs its per-scene work (sim.engines)

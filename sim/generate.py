@@ -1,33 +1,40 @@
-"""Generate a simulated, physics-labelled grasp dataset in Cornell's format (multiprocess, resumable).
+"""Generate a simulated, physics-labelled grasp dataset in Cornell's format (local processes or Ray, resumable).
 
 Scene ``i`` of a run is drawn from ``SeedSequence([seed, i])`` alone, so the
-dataset does not depend on the number of workers or on interruptions; a rerun
-with the same settings skips every complete scene (``cpos.txt`` is written
-last) and a rerun with more ``scenes`` extends the dataset.  Only
+dataset does not depend on the engine, the number of workers or on
+interruptions; a rerun with the same settings skips every complete scene
+(``cpos.txt`` is written last) and a rerun with more ``scenes`` extends the
+dataset.  :func:`generate_scene` is the per-scene work of both engines
+(:mod:`sim.engines`): it returns the scene's files as bytes, and the driver
+writes them, so Ray workers need no shared file system.  Only
 ``random_urdfs`` ids 000-899 may be used (:func:`sim.objects.check_training_objects`).
 
 Per scene ``pcdNNNNNN`` (``NNNNNN`` = 100000 + i): ``r.png``, ``d.tiff``,
 ``cpos.txt``, ``cneg.txt``, ``scene.json`` (the scene spec: reload it with
 :meth:`sim.scene.SceneSpec.load`) and ``trials.json`` (every candidate and its
 outcome).  ``manifest.json`` holds the settings, ``summary.json`` the totals.
+Scenes with tools (``tool_fraction > 0``) save a :class:`sim.spec.ToolSceneSpec`
+(``ToolSceneSpec.load`` reads both kinds).
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import multiprocessing as mp
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from sim.defaults import DEFAULT_ANTIPODAL, DEFAULT_RANDOM, TRAIN_OBJECTS
-from sim.labels import LABEL_JAW_PX, label_scene, sample_stem, write_cornell
+from sim.defaults import CAMERA_HEIGHT_RANGE, DEFAULT_ANTIPODAL, DEFAULT_RANDOM, TRAIN_OBJECTS
+from sim.engines import default_workers, imap_unordered
+from sim.labels import LABEL_JAW_PX, encode_cornell, label_scene, sample_stem, write_files
 from sim.objects import check_training_objects, parse_objects
-from sim.scene import IMAGE_SIZE, PHYSICS_MODES, World, make_scene
+from sim.randomise import DrawOptions
+from sim.scene import IMAGE_SIZE, PHYSICS_MODES, make_scene
+from sim.tool_scenes import ToolWorld
+from sim.tools import TOOL_CLASSES
 
 MANIFEST = "manifest.json"
 SUMMARY = "summary.json"
@@ -48,6 +55,13 @@ class GenerateConfig:
     n_random: int = DEFAULT_RANDOM
     image_size: int = IMAGE_SIZE
     jaw_px: float = LABEL_JAW_PX
+    object_scale: tuple[float, float] = (1.0, 1.0)  # multiplier of every object's scale (log-uniform)
+    camera_height: tuple[float, float] = CAMERA_HEIGHT_RANGE  # m, randomised scenes
+    tool_fraction: float = 0.0  # probability that an object is a procedural tool (sim.tools)
+    tool_classes: tuple[str, ...] = TOOL_CLASSES
+
+    def draw_options(self) -> DrawOptions:
+        return DrawOptions(self.object_scale, self.camera_height, self.tool_fraction, self.tool_classes)
 
     def validate(self) -> None:
         if self.scenes < 0:
@@ -60,11 +74,17 @@ class GenerateConfig:
             raise ValueError(f"physics must be one of {PHYSICS_MODES}")
         if self.n_antipodal < 0 or self.n_random < 0 or self.n_antipodal + self.n_random == 0:
             raise ValueError("need at least one candidate per object")
+        self.draw_options().validate(self.randomise)
         check_training_objects(parse_objects(self.objects))
 
     def content(self) -> dict:
-        """The settings that determine the generated files (everything recorded in the manifest)."""
-        return asdict(self) | {"scenes": None}
+        """The settings that determine the generated files (everything recorded in the manifest), as JSON values."""
+        return json.loads(json.dumps(asdict(self) | {"scenes": None}))
+
+
+def _defaults() -> dict:
+    """Every setting's default as a JSON value: what a manifest written before the setting existed meant."""
+    return json.loads(json.dumps({f.name: f.default for f in fields(GenerateConfig) if f.name != "scenes"}))
 
 
 def scene_seeds(seed: int, index: int) -> tuple[int, int, int]:
@@ -73,37 +93,50 @@ def scene_seeds(seed: int, index: int) -> tuple[int, int, int]:
     return int(a), int(b), int(c)
 
 
-_WORLD: World | None = None
+@dataclass
+class SceneFiles:
+    """One generated scene: its files (name -> bytes, in writing order, ``cpos.txt`` last) and statistics."""
+
+    index: int
+    files: dict[str, bytes]
+    stats: dict
 
 
-def _world() -> World:
+_WORLD: ToolWorld | None = None
+
+
+def _world() -> ToolWorld:
+    """This process's pybullet world (one per worker process, reused for every scene it makes)."""
     global _WORLD
     if _WORLD is None:
-        _WORLD = World()
+        _WORLD = ToolWorld()
     return _WORLD
 
 
-def generate_scene(index: int, cfg: GenerateConfig, out: Path) -> dict:
-    """Draw, label and write scene ``index``; returns its statistics."""
+def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
+    """Draw, label and encode scene ``index``: the per-scene work of every engine (depends on ``cfg`` and
+    ``index`` only)."""
     t0, c0 = time.perf_counter(), time.process_time()
     world = _world()
     refs = parse_objects(cfg.objects)
     s_scene, s_count, s_label = scene_seeds(cfg.seed, index)
     n = int(np.random.default_rng(s_count).integers(cfg.min_objects, cfg.max_objects + 1))
-    spec = make_scene(world, s_scene, refs, n, cfg.physics, cfg.randomise, cfg.image_size)
+    spec = make_scene(world, s_scene, refs, n, cfg.physics, cfg.randomise, cfg.image_size, cfg.draw_options())
     labelled = label_scene(
         world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, cfg.jaw_px
     )
     stem = sample_stem(index)
-    spec.save(out / f"{stem}scene.json")
     trials = [
         {"kind": c.kind, "target": c.target, "rect": [float(v) for v in c.rect], **r.to_dict()}
         for c, r in zip(labelled.candidates, labelled.results, strict=True)
     ]
-    (out / f"{stem}trials.json").write_text(json.dumps(trials))
     obs = labelled.observation
-    write_cornell(out, stem, obs.rgb, obs.depth, labelled.positives, labelled.negatives)
-    return {
+    files = {
+        f"{stem}scene.json": spec.to_json().encode(),
+        f"{stem}trials.json": json.dumps(trials).encode(),
+        **encode_cornell(stem, obs.rgb, obs.depth, labelled.positives, labelled.negatives),
+    }
+    stats = {
         "index": index,
         "objects": len(spec.objects),
         "trials": len(trials),
@@ -111,9 +144,10 @@ def generate_scene(index: int, cfg: GenerateConfig, out: Path) -> dict:
         "seconds": time.perf_counter() - t0,
         "cpu_seconds": time.process_time() - c0,
     }
+    return SceneFiles(index, files, stats)
 
 
-def _task(args: tuple[int, GenerateConfig, Path]) -> dict:
+def _task(args: tuple[int, GenerateConfig]) -> SceneFiles:
     return generate_scene(*args)
 
 
@@ -125,7 +159,7 @@ def check_manifest(out: Path, cfg: GenerateConfig) -> None:
     """Write the manifest, or check that an existing one matches ``cfg`` (resume / extend)."""
     path = out / MANIFEST
     if path.exists():
-        old = json.loads(path.read_text())
+        old = _defaults() | json.loads(path.read_text())
         diff = {k: (old.get(k), v) for k, v in cfg.content().items() if old.get(k) != v}
         if diff:
             raise ValueError(f"{out} was generated with other settings {diff} (old, new); use another --out")
@@ -133,32 +167,40 @@ def check_manifest(out: Path, cfg: GenerateConfig) -> None:
         path.write_text(json.dumps(cfg.content(), indent=1))
 
 
-def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, progress: bool = True) -> dict:
-    """Generate (or resume) a dataset under ``out``; returns the summary (also written to summary.json)."""
+def generate(
+    cfg: GenerateConfig,
+    out: str | Path,
+    workers: int | None = None,
+    progress: bool = True,
+    engine: str = "local",
+    ray_address: str | None = None,
+) -> dict:
+    """Generate (or resume) a dataset under ``out``; returns the summary (also written to summary.json).
+
+    ``engine`` and ``workers`` choose where :func:`generate_scene` runs (:func:`sim.engines.imap_unordered`:
+    ``local`` processes, default one per CPU, or Ray tasks); the files are the same for every choice.
+    """
     cfg.validate()
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    if engine == "local" and workers is None:
+        workers = default_workers()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_manifest(out, cfg)
     todo = [i for i in range(cfg.scenes) if not is_done(out, i)]
     stats: list[dict] = []
     t0 = time.perf_counter()
-    bar = tqdm(
+    with tqdm(
         total=cfg.scenes,
         initial=cfg.scenes - len(todo),
         unit="scene",
         disable=not progress,
-        desc="sim generate",
-    )
-    tasks = [(i, cfg, out) for i in todo]
-    with contextlib.ExitStack() as stack:
-        stack.callback(bar.close)
-        if workers <= 1 or len(tasks) <= 1:
-            results = map(_task, tasks)
-        else:
-            pool = stack.enter_context(mp.get_context("spawn").Pool(min(workers, len(tasks))))
-            results = pool.imap_unordered(_task, tasks)
-        for s in results:
-            stats.append(s)
+        desc=f"sim generate ({engine})",
+    ) as bar:
+        for scene in imap_unordered(_task, [(i, cfg) for i in todo], engine, workers, ray_address):
+            write_files(out, scene.files)
+            stats.append(scene.stats)
             trials = sum(x["trials"] for x in stats)
             bar.update(1)
             bar.set_postfix(
@@ -175,7 +217,8 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, progress: b
             "wall_seconds": wall,
             "trials_per_second": trials / wall if wall > 0 else None,
             "cpu_seconds_per_trial": sum(s["cpu_seconds"] for s in stats) / max(trials, 1),
-            "workers": workers,
+            "engine": engine,
+            "workers": workers,  # ray: None = as many as the cluster's CPUs
         }
     (out / SUMMARY).write_text(json.dumps(summary, indent=1))
     return summary

@@ -235,6 +235,36 @@ def format_rects(rects: np.ndarray) -> str:
     return "".join(line + "\n" for line in lines)
 
 
+def encode_cornell(
+    stem: str,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    positives: np.ndarray,
+    negatives: np.ndarray,
+) -> dict[str, bytes]:
+    """The files of one sample as bytes, in writing order: ``{stem}r.png``, ``d.tiff``, ``cneg.txt``, ``cpos.txt``.
+
+    ``cpos.txt`` comes last: written last (:func:`write_files`), its presence marks a complete sample.
+    """
+    return {
+        f"{stem}r.png": _encode_image(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)),
+        f"{stem}d.tiff": _encode_image(".tiff", depth.astype(np.float32)),
+        f"{stem}cneg.txt": format_rects(negatives).encode(),
+        f"{stem}cpos.txt": format_rects(positives).encode(),
+    }
+
+
+def write_files(folder: str | Path, files: dict[str, bytes]) -> None:
+    """Write ``files`` (name -> bytes) under ``folder`` in their order, each atomically (temp file + rename)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        path = folder / name
+        tmp = path.with_name(f".tmp{os.getpid()}-{name}")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+
+
 def write_cornell(
     folder: str | Path,
     stem: str,
@@ -247,23 +277,12 @@ def write_cornell(
 
     ``cpos.txt`` is written last so that its presence marks a complete sample.
     """
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    _atomic_image(folder / f"{stem}r.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    _atomic_image(folder / f"{stem}d.tiff", depth.astype(np.float32))
-    _atomic_text(folder / f"{stem}cneg.txt", format_rects(negatives))
-    _atomic_text(folder / f"{stem}cpos.txt", format_rects(positives))
-    return folder / f"{stem}cpos.txt"
+    write_files(folder, encode_cornell(stem, rgb, depth, positives, negatives))
+    return Path(folder) / f"{stem}cpos.txt"
 
 
-def _atomic_image(path: Path, image: np.ndarray) -> None:
-    tmp = path.with_name(f".tmp{os.getpid()}-{path.name}")
-    if not cv2.imwrite(str(tmp), image):
-        raise OSError(f"cannot write {tmp}")
-    os.replace(tmp, path)
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".tmp{os.getpid()}-{path.name}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def _encode_image(ext: str, image: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(ext, image)
+    if not ok:
+        raise OSError(f"cannot encode a {ext} image of shape {image.shape}")
+    return buf.tobytes()

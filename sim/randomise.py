@@ -8,30 +8,40 @@ shadows 25 %; camera 0.60-0.70 m above the table, tilted up to 3 degrees about
 each horizontal axis, aimed within 1 cm of the table centre; RGB noise sigma
 0-4 grey levels, depth noise sigma 0.5-2 mm, ~3 elliptic depth holes and
 dropout of up to 50 % of the pixels at depth edges.
+
+:class:`DrawOptions` widens the draw for training data beyond those defaults:
+an object scale multiplier range (log-uniform), a camera-height range, and a
+fraction of objects drawn as procedural tools (:mod:`sim.tools`).  With the
+default options no extra random number is drawn, so a seed gives exactly the
+scene it gave before the options existed.
 """
 
 from __future__ import annotations
 
 import colorsys
+from dataclasses import dataclass
 
 import numpy as np
 
+from sim.defaults import CAMERA_HEIGHT_RANGE
 from sim.objects import NAMED_OBJECTS, ObjectRef
 from sim.physics import FRICTION_RANGE, LENIENT_FRICTION, LENIENT_MASS, MASS_RANGE, PHYSICS_MODES
 from sim.spec import (
     IMAGE_SIZE,
     TABLE_Z,
+    TOOL_KEY_PREFIX,
     CameraSpec,
     LightSpec,
     NoiseSpec,
     ObjectSpec,
     SceneSpec,
     TableSpec,
+    ToolSceneSpec,
     fov_for,
 )
 from sim.textures import TEXTURE_KINDS, TextureSpec
+from sim.tools import TOOL_CLASSES, ToolShape, draw_tool
 
-DISTANCE_RANGE = (0.60, 0.70)
 MAX_TILT = np.deg2rad(3.0)
 TARGET_JITTER = 0.01
 SCALE_RANGE = (0.55, 0.8)  # random_urdfs: fits a 10 cm gripper
@@ -46,6 +56,62 @@ EDGE_DROPOUT_RANGE = (0.0, 0.5)
 SHADOW_PROBABILITY = 0.25
 TEXTURE_PROBABILITY = 0.8
 TEXTURE_PERIOD_RANGE = (1.5, 12.0)  # texels
+FLIP_PROBABILITY = 0.5  # tools dropped upside down
+CAMERA_HEIGHT_LIMITS = (0.3, 1.2)  # m: lower cuts most objects; higher shows the table's edge (0.7 m wide)
+
+
+@dataclass(frozen=True)
+class DrawOptions:
+    """How far a scene draw goes beyond the default ranges (the defaults change nothing).
+
+    ``object_scale``: (lo, hi) multiplier of every object's scale, drawn
+    log-uniformly per object (``(1, 1)``: the catalogue scales alone);
+    ``camera_height``: (lo, hi) metres above the table, uniform (randomised
+    scenes only; ``--no-randomise`` keeps the nominal 0.65 m);
+    ``tool_fraction``: probability that an object is a procedural tool of
+    ``tool_classes`` instead of a catalogue object.
+    """
+
+    object_scale: tuple[float, float] = (1.0, 1.0)
+    camera_height: tuple[float, float] = CAMERA_HEIGHT_RANGE
+    tool_fraction: float = 0.0
+    tool_classes: tuple[str, ...] = TOOL_CLASSES
+
+    def validate(self, randomise: bool = True) -> None:
+        """Raise ``ValueError`` naming the first option out of range."""
+        lo, hi = self.object_scale
+        if not 0 < lo <= hi:
+            raise ValueError(f"object scale must be a range 0 < lo <= hi, got {lo}-{hi}")
+        lo, hi = self.camera_height
+        if not CAMERA_HEIGHT_LIMITS[0] <= lo <= hi <= CAMERA_HEIGHT_LIMITS[1]:
+            raise ValueError(
+                f"camera height must be a range within {CAMERA_HEIGHT_LIMITS[0]}-{CAMERA_HEIGHT_LIMITS[1]} m "
+                f"with lo <= hi, got {lo}-{hi}"
+            )
+        if not randomise and tuple(self.camera_height) != CAMERA_HEIGHT_RANGE:
+            raise ValueError("a camera height range needs randomised scenes (drop --no-randomise)")
+        if not 0.0 <= self.tool_fraction <= 1.0:
+            raise ValueError(f"tool fraction must be within 0-1, got {self.tool_fraction}")
+        unknown = sorted(set(self.tool_classes) - set(TOOL_CLASSES))
+        if unknown or not self.tool_classes:
+            raise ValueError(f"tool classes must be some of {TOOL_CLASSES}, got {list(self.tool_classes)}")
+
+
+def flat_quaternion(rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """A tool's drop orientation: lying flat, any yaw, upside down with :data:`FLIP_PROBABILITY`."""
+    yaw = rng.uniform(-np.pi, np.pi)
+    flip = np.pi if rng.random() < FLIP_PROBABILITY else 0.0
+    # roll by `flip`, then yaw about world z
+    cr, sr = np.cos(flip / 2), np.sin(flip / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return (float(sr * cy), float(sr * sy), float(cr * sy), float(cr * cy))
+
+
+def _scale_multiplier(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """Log-uniform in [lo, hi]; no draw for a single value (the default draws nothing)."""
+    if lo == hi:
+        return float(lo)
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
 
 
 def _random_color(rng: np.random.Generator, sat: tuple[float, float], val: tuple[float, float]) -> tuple:
@@ -67,8 +133,13 @@ def draw_scene(
     randomise: bool = True,
     image_size: int = IMAGE_SIZE,
     seed: int = 0,
+    options: DrawOptions = DrawOptions(),
 ) -> SceneSpec:
-    """Draw an unsettled scene: objects above the table, randomised appearance, camera, noise and physics."""
+    """Draw an unsettled scene: objects above the table, randomised appearance, camera, noise and physics.
+
+    With ``options.tool_fraction > 0`` the result is a :class:`ToolSceneSpec`
+    (tools as ``"tool:<k>"`` objects, their shapes in ``tools``).
+    """
     if physics not in PHYSICS_MODES:
         raise ValueError(f"physics must be one of {PHYSICS_MODES}, got {physics!r}")
     if n_objects < 1:
@@ -76,9 +147,18 @@ def draw_scene(
     picks = rng.choice(len(refs), size=n_objects, replace=n_objects > len(refs))
     radius = DROP_RADIUS_SINGLE if n_objects == 1 else DROP_RADIUS_CLUTTER
     objects = []
+    tools: dict[str, ToolShape] = {}
     for i, k in enumerate(picks):
         ref = refs[int(k)]
-        scale = NAMED_OBJECTS[ref.key][1] if ref.is_named else float(rng.uniform(*SCALE_RANGE))
+        shape = None
+        if options.tool_fraction > 0 and rng.random() < options.tool_fraction:
+            shape = draw_tool(rng, options.tool_classes[int(rng.integers(len(options.tool_classes)))])
+            key, scale = f"{TOOL_KEY_PREFIX}{i}", 1.0
+            tools[key] = shape
+        else:
+            key = ref.key
+            scale = NAMED_OBJECTS[ref.key][1] if ref.is_named else float(rng.uniform(*SCALE_RANGE))
+        scale *= _scale_multiplier(rng, *options.object_scale)
         xy = rng.uniform(-radius, radius, size=2)
         color = (*_random_color(rng, (0.3, 1.0), (0.3, 1.0)), 1.0) if randomise else (0.8, 0.3, 0.2, 1.0)
         if physics == "randomised":
@@ -88,11 +168,11 @@ def draw_scene(
         objects.append(
             ObjectSpec(
                 i,
-                ref.key,
+                key,
                 scale,
                 (float(xy[0]), float(xy[1]), DROP_HEIGHT + DROP_SPACING * i),
-                _random_quaternion(rng),
-                color,
+                _random_quaternion(rng) if shape is None else flat_quaternion(rng),
+                color if shape is None else shape.parts[0].color,
                 mass,
                 friction,
             )
@@ -119,7 +199,7 @@ def draw_scene(
             float(rng.uniform(0.0, 0.2)),
             bool(rng.random() < SHADOW_PROBABILITY),
         )
-        distance = float(rng.uniform(*DISTANCE_RANGE))
+        distance = float(rng.uniform(*options.camera_height))
         camera = CameraSpec(
             image_size,
             image_size,
@@ -144,4 +224,6 @@ def draw_scene(
         light = LightSpec((0.3, 0.2, 1.0))
         camera = CameraSpec(image_size, image_size, fov_for(image_size))
         noise = NoiseSpec(seed=int(rng.integers(2**31)))
+    if options.tool_fraction > 0:
+        return ToolSceneSpec(seed, objects, table, light, camera, noise, physics, tools=tools)
     return SceneSpec(seed, objects, table, light, camera, noise, physics)

@@ -27,7 +27,7 @@ from sim.camera import Camera
 from sim.gripper import GraspPose, Gripper, plan_grasp
 from sim.objects import ObjectRef
 from sim.physics import GRAVITY, PHYSICS_MODES, SOLVER_ITERATIONS, TIME_STEP
-from sim.randomise import draw_scene
+from sim.randomise import DrawOptions, draw_scene
 from sim.spec import (
     IMAGE_SIZE,
     TABLE_Z,
@@ -304,14 +304,16 @@ def make_scene(
     physics: str = "randomised",
     randomise: bool = True,
     image_size: int = IMAGE_SIZE,
+    options: DrawOptions | None = None,
 ) -> SceneSpec:
     """Draw a scene from ``seed``, drop and settle it, keep the objects resting in view (at their rest poses).
 
-    The returned spec is rebuilt (:meth:`World.build`) by every later render and trial.
+    The returned spec is rebuilt (:meth:`World.build`) by every later render and trial.  Scenes with
+    tools (``options.tool_fraction > 0``) need a world that builds them (:class:`sim.tool_scenes.ToolWorld`).
     """
     rng = np.random.default_rng(seed)
     for _ in range(MAX_SCENE_TRIES):
-        spec = draw_scene(rng, refs, n_objects, physics, randomise, image_size, seed)
+        spec = draw_scene(rng, refs, n_objects, physics, randomise, image_size, seed, options or DrawOptions())
         world.build(spec, textures=False)
         world.settle()
         keep = set(world.objects_in_view())

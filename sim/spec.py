@@ -4,6 +4,10 @@ A :class:`SceneSpec` holds the objects (catalogue key, scale, resting pose,
 colour, mass, friction), the table's colour and texture, the light, the camera
 (height, tilt) and the sensor noise, plus the seed it was drawn from.  Floats
 are written by ``repr``, so a saved spec reloads bit-identically.
+
+A :class:`ToolSceneSpec` is a scene spec that also holds procedural tools: a
+tool's ``ObjectSpec.key`` is ``"tool:<k>"`` and ``spec.tools[key]`` its
+:class:`sim.tools.ToolShape` (its ``scale`` multiplies the shape's sizes).
 """
 
 from __future__ import annotations
@@ -17,11 +21,13 @@ import numpy as np
 from sim.camera import NOMINAL_METRES_PER_PIXEL, Camera, Intrinsics
 from sim.objects import ObjectRef
 from sim.textures import TextureSpec
+from sim.tools import ToolShape
 
 SCENE_VERSION = 1
 TABLE_Z = 0.0
 IMAGE_SIZE = 224
 NOMINAL_DISTANCE = 0.65  # camera height above the table (m)
+TOOL_KEY_PREFIX = "tool:"
 
 
 def fov_for(image_size: int) -> float:
@@ -153,3 +159,34 @@ class SceneSpec:
     @property
     def object_indices(self) -> list[int]:
         return [o.index for o in self.objects]
+
+
+@dataclass
+class ToolSceneSpec(SceneSpec):
+    """A scene spec with tools: ``tools`` maps ``"tool:<k>"`` object keys to their shapes."""
+
+    tools: dict[str, ToolShape] = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ToolSceneSpec:
+        base = SceneSpec.from_dict(d)
+        tools = {k: ToolShape.from_dict(v) for k, v in d.get("tools", {}).items()}
+        return cls(**{f: getattr(base, f) for f in base.__dataclass_fields__}, tools=tools)
+
+    @classmethod
+    def from_json(cls, text: str) -> ToolSceneSpec:
+        return cls.from_dict(json.loads(text))
+
+    @classmethod
+    def load(cls, path: str | Path) -> ToolSceneSpec:
+        return cls.from_json(Path(path).read_text())
+
+    def class_of(self, index: int) -> str | None:
+        """The tool class of scene object ``index``, ``None`` for a distractor."""
+        o = next(o for o in self.objects if o.index == index)
+        return self.tools[o.key].cls if is_tool(o) else None
+
+
+def is_tool(o: ObjectSpec) -> bool:
+    """Whether a scene object is a procedural tool (its shape is in ``ToolSceneSpec.tools``)."""
+    return o.key.startswith(TOOL_KEY_PREFIX)

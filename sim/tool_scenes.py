@@ -1,8 +1,9 @@
 """Scenes of hand tools among distractor objects, rendered top-down, with class labels and boxes.
 
-A :class:`ToolSceneSpec` is a :class:`sim.spec.SceneSpec` whose objects are
-either ``random_urdfs`` distractors (ids 000-899 only) or tools: a tool's
-``ObjectSpec.key`` is ``"tool:<k>"`` and ``spec.tools["tool:<k>"]`` holds its
+A :class:`ToolSceneSpec` (defined in :mod:`sim.spec`, re-exported here) is a
+:class:`sim.spec.SceneSpec` whose objects are either ``random_urdfs``
+distractors (ids 000-899 only) or tools: a tool's ``ObjectSpec.key`` is
+``"tool:<k>"`` and ``spec.tools["tool:<k>"]`` holds its
 :class:`sim.tools.ToolShape`.  :class:`ToolWorld` (a :class:`sim.scene.World`)
 builds both, so everything of ``sim`` that takes a world (rendering, grasp
 trials, settling) works on tool scenes unchanged.
@@ -20,7 +21,7 @@ two never share a scene.  Per scene, ``images/NNNNNNN.png`` and
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -29,12 +30,13 @@ from tqdm import tqdm
 
 from grasp.data.tool_scenes import IMAGES, LABELS, MANIFEST, ToolDataset, ToolSample
 from sim.objects import TRAIN_IDS, ObjectRef, check_training_objects, parse_objects
-from sim.randomise import draw_scene
+from sim.randomise import FLIP_PROBABILITY, draw_scene, flat_quaternion
 from sim.scene import Observation, World
-from sim.spec import ObjectSpec, SceneSpec
+from sim.spec import TOOL_KEY_PREFIX, ObjectSpec, SceneSpec, ToolSceneSpec, is_tool
 from sim.tools import TOOL_CLASSES, ToolShape, build_tool, draw_tool
 
 __all__ = [
+    "FLIP_PROBABILITY",
     "IMAGES",
     "LABELS",
     "MANIFEST",
@@ -43,12 +45,12 @@ __all__ = [
     "ToolSceneConfig",
     "ToolSceneSpec",
     "ToolWorld",
+    "is_tool",
     "make_tool_scene",
     "render_tool_scene",
     "write_dataset",
 ]
 
-TOOL_KEY_PREFIX = "tool:"
 TOOL_IMAGE_SIZE = 256
 TRAIN_SEED_BASE = 0
 HELDOUT_SEED_BASE = 10_000_000
@@ -58,40 +60,9 @@ DISTRACTORS_RANGE = (0, 3)
 SPREAD = 0.09  # m: objects are dropped within +-SPREAD of the table centre
 DROP_HEIGHT = 0.03
 DROP_SPACING = 0.03
-FLIP_PROBABILITY = 0.5  # tools dropped upside down
 TOOL_MASS_RANGE = (0.1, 0.4)  # kg
 MIN_BOX_PIXELS = 40  # visible pixels an object needs to be labelled
 MAX_TRIES = 5
-
-
-@dataclass
-class ToolSceneSpec(SceneSpec):
-    """A scene spec with tools: ``tools`` maps ``"tool:<k>"`` object keys to their shapes."""
-
-    tools: dict[str, ToolShape] = field(default_factory=dict)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> ToolSceneSpec:
-        base = SceneSpec.from_dict(d)
-        tools = {k: ToolShape.from_dict(v) for k, v in d.get("tools", {}).items()}
-        return cls(**{f: getattr(base, f) for f in base.__dataclass_fields__}, tools=tools)
-
-    @classmethod
-    def from_json(cls, text: str) -> ToolSceneSpec:
-        return cls.from_dict(json.loads(text))
-
-    @classmethod
-    def load(cls, path: str | Path) -> ToolSceneSpec:
-        return cls.from_json(Path(path).read_text())
-
-    def class_of(self, index: int) -> str | None:
-        """The tool class of scene object ``index``, ``None`` for a distractor."""
-        o = next(o for o in self.objects if o.index == index)
-        return self.tools[o.key].cls if is_tool(o) else None
-
-
-def is_tool(o: ObjectSpec) -> bool:
-    return o.key.startswith(TOOL_KEY_PREFIX)
 
 
 class ToolWorld(World):
@@ -103,7 +74,8 @@ class ToolWorld(World):
         shapes = getattr(spec, "tools", {})
         for o in tools:
             self.object_uids[o.index] = build_tool(
-                self.p, shapes[o.key], o.position, o.orientation, o.mass, o.friction, static=o.index in fixed
+                self.p, shapes[o.key].scaled(o.scale), o.position, o.orientation, o.mass, o.friction,
+                static=o.index in fixed,
             )
         self.object_uids = dict(sorted(self.object_uids.items()))
         self.spec = spec
@@ -124,15 +96,6 @@ class ToolSceneConfig:
         refs = parse_objects(self.objects)
         check_training_objects(refs)
         return refs
-
-
-def _flat_quaternion(rng: np.random.Generator) -> tuple[float, float, float, float]:
-    yaw = rng.uniform(-np.pi, np.pi)
-    flip = np.pi if rng.random() < FLIP_PROBABILITY else 0.0
-    # roll by `flip`, then yaw about world z
-    cr, sr = np.cos(flip / 2), np.sin(flip / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return (float(sr * cy), float(sr * sy), float(cr * sy), float(cr * cy))
 
 
 def draw_tool_scene(
@@ -160,7 +123,7 @@ def draw_tool_scene(
                     key,
                     1.0,
                     (float(xy[0]), float(xy[1]), z),
-                    _flat_quaternion(rng),
+                    flat_quaternion(rng),
                     tools[key].parts[0].color,
                     mass,
                     friction,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import colorsys
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -85,6 +85,20 @@ class ToolShape:
             for p in d["parts"]
         )
         return cls(d["cls"], parts)
+
+    def scaled(self, factor: float) -> ToolShape:
+        """The same tool ``factor`` times as large (sizes and part positions; ``1.0`` returns ``self``)."""
+        if factor == 1.0:
+            return self
+        parts = tuple(
+            replace(
+                pt,
+                size=tuple(float(v * factor) for v in pt.size),
+                position=tuple(float(v * factor) for v in pt.position),
+            )
+            for pt in self.parts
+        )
+        return ToolShape(self.cls, parts)
 
     @property
     def length(self) -> float:
