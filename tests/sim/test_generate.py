@@ -1,15 +1,21 @@
-"""sim.generate via the CLI: a tiny multiprocess run, resume, settings check, reserved objects refused."""
+"""sim.generate via the CLI: a tiny multiprocess run, resume, settings check, reserved objects refused,
+workers not capped, the generator options (clutter of 8, tools, object scale, camera height)."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from grasp.data import CornellDataset
 from sim.cli import main
+from sim.spec import ToolSceneSpec, is_tool
+
+SHARED_SCENES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "sim-scenes"
 
 TINY = [
     "--scenes",
@@ -56,7 +62,9 @@ def test_generate_resumes_and_extends(dataset, capsys):
     more = [a if TINY[i - 1] != "--scenes" else "3" for i, a in enumerate(TINY)]
     capsys.readouterr()
     assert main(["generate", "--out", str(dataset), *more]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["this_run"]["scenes"] == 1
+    this_run = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["this_run"]
+    assert this_run["scenes"] == 1
+    assert this_run["workers"] == os.cpu_count() and this_run["engine"] == "local"  # the default
     assert len(CornellDataset(dataset)) == 3
     for name, mtime in before.items():
         assert (dataset / name).stat().st_mtime_ns == mtime
@@ -90,3 +98,93 @@ def test_building_the_cli_does_not_load_pybullet():
             "if m.split('.')[0] in ('pybullet', 'pybullet_utils', 'onnxruntime', 'cv2')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_workers_are_not_capped(dataset, tmp_path, capsys):
+    """More workers than this machine's 2 cores are accepted and give the same files."""
+    out = tmp_path / "three"
+    three = [a if TINY[i - 1] != "--scenes" else "3" for i, a in enumerate(TINY)]
+    assert main(["generate", "--out", str(out), "--workers", "3", *three]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["this_run"]["workers"] == 3
+    assert len(list(out.glob("pcd*"))) == 18
+    files = sorted(p.name for p in dataset.glob("pcd*"))
+    assert len(files) >= 12 and all((out / f).read_bytes() == (dataset / f).read_bytes() for f in files)
+
+
+@pytest.mark.parametrize("workers", ["0", "-2", "two"])
+def test_bad_worker_counts_are_refused(tmp_path, capsys, workers):
+    with pytest.raises(SystemExit) as exc:
+        main(["generate", "--out", str(tmp_path / "x"), "--workers", workers, *TINY])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--workers" in err and ("at least 1" in err or "not an integer" in err)
+    assert not (tmp_path / "x").exists()
+
+
+def test_an_old_manifest_resumes(dataset):
+    """Datasets made before the generator options existed (no such keys in the manifest) still resume."""
+    path = dataset / "manifest.json"
+    saved = path.read_text()
+    old = {k: v for k, v in json.loads(saved).items()
+           if k not in ("object_scale", "camera_height", "tool_fraction", "tool_classes")}
+    path.write_text(json.dumps(old))
+    try:
+        assert main(["generate", "--out", str(dataset), "--workers", "1", *TINY]) == 0
+    finally:
+        path.write_text(saved)
+
+
+def test_generator_options_clutter_of_8_tools_scale_camera(tmp_path):
+    out = tmp_path / "options"
+    args = ["--scenes", "1", "--min-objects", "8", "--max-objects", "8", "--antipodal", "1", "--random", "0",
+            "--tools", "0.5", "--object-scale", "0.5-2.0", "--camera-height", "0.8-1.0", "--seed", "2",
+            "--workers", "1", "--quiet"]
+    assert main(["generate", "--out", str(out), *args]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["max_objects"] == 8 and manifest["tool_fraction"] == 0.5
+    assert manifest["object_scale"] == [0.5, 2.0] and manifest["camera_height"] == [0.8, 1.0]
+    spec = ToolSceneSpec.load(out / "pcd100000scene.json")
+    assert 0.8 <= spec.camera.distance <= 1.0
+    tools = [o for o in spec.objects if is_tool(o)]
+    assert tools and len(tools) < len(spec.objects) <= 8  # some settled out of view or off the table
+    assert all(0.5 <= o.scale <= 2.0 for o in tools)
+    trials = json.loads((out / "pcd100000trials.json").read_text())
+    assert {t["target"] for t in trials} & {o.index for o in tools}  # tools were labelled by physics
+    assert len(CornellDataset(out)) == 1
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--object-scale", "2-1"], "LO <= HI"),
+        (["--camera-height", "0.1-0.7"], "camera height"),
+        (["--camera-height", "0.7-0.8", "--no-randomise"], "randomised"),
+        (["--tools", "1.5"], "within 0-1"),
+        (["--engine", "spark"], "invalid choice"),
+        (["--ray-address", "auto"], "--engine ray"),
+    ],
+)
+def test_bad_generator_options_are_named(tmp_path, capsys, extra, message):
+    try:
+        code = main(["generate", "--out", str(tmp_path / "x"), *TINY, *extra])
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    assert code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x" / "pcd100000cpos.txt").exists()
+
+
+@pytest.mark.skipif(not (SHARED_SCENES / "pcd100004trials.json").exists(), reason="no shared sim-scenes here")
+def test_todays_generator_reproduces_the_shared_scenes(tmp_path):
+    """The shared 3,000 scenes were made before the engines and options: their scene 4 comes out unchanged."""
+    manifest = json.loads((SHARED_SCENES / "manifest.json").read_text())
+    out = tmp_path / "again"
+    args = ["--scenes", "5", "--min-objects", str(manifest["min_objects"]),
+            "--max-objects", str(manifest["max_objects"]), "--objects", manifest["objects"],
+            "--seed", str(manifest["seed"]), "--physics", manifest["physics"], "--quiet"]
+    for i in range(4):  # only scene 4 (one object, 12 trials) is generated
+        (out / f"pcd10000{i}cpos.txt").parent.mkdir(exist_ok=True)
+        (out / f"pcd10000{i}cpos.txt").write_text("")
+    assert main(["generate", "--out", str(out), "--workers", "1", *args]) == 0
+    for suffix in ("scene.json", "trials.json", "cpos.txt", "cneg.txt"):
+        assert (out / f"pcd100004{suffix}").read_bytes() == (SHARED_SCENES / f"pcd100004{suffix}").read_bytes()
