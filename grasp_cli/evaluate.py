@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
 
     from grasp.data import open_dataset, split_indices
     from grasp.evaluation.loading import open_predictor
-    from grasp.evaluation.metrics import correct, topk_accuracy
+    from grasp.evaluation.metrics import correct, size_ratio, topk_accuracy
     from grasp.evaluation.predict import predict_ranked
     from grasp.postprocess import grasps_to_json
 
@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     dt = time.perf_counter() - t0
     gts = [s.positives for s in samples]
     acc = topk_accuracy([r for r, _ in ranked], gts, (1, 5), args.overlap)
+    acc.update({k: round(v, 3) for k, v in size_ratio([r for r, _ in ranked], gts).items()})
     result = {"model": args.model, "data": args.data, "split": args.split, "subset": args.subset,
               "images": len(images), "overlap": args.overlap, **acc, "images_per_s": round(len(images) / dt, 1)}
     print(f"{'model':<40} {'images':>7} {'top-1':>7} {'top-5':>7} {'img/s':>7}")

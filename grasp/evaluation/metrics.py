@@ -57,3 +57,21 @@ def topk_accuracy(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray], ks: Se
         for k in ks:
             hits[k] += bool(ok[:k].any())
     return {f"top{k}": hits[k] / len(preds) for k in ks}
+
+
+def size_ratio(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray]) -> dict[str, float]:
+    """Median w and h of each image's top-1 prediction over those of its nearest-centre ground truth.
+
+    Below 1: the net predicts rectangles smaller than the labels (a bias the rectangle metric punishes).
+    """
+    ratios = []
+    for p, g in zip(preds, gts, strict=True):
+        p, g = np.asarray(p, dtype=np.float64).reshape(-1, 5), np.asarray(g, dtype=np.float64).reshape(-1, 5)
+        if not len(p) or not len(g):
+            continue
+        near = g[np.argmin(((g[:, :2] - p[0, :2]) ** 2).sum(1))]
+        ratios.append(p[0, 2:4] / np.maximum(near[2:4], 1e-9))
+    if not ratios:
+        raise ValueError("no image has both a prediction and a ground truth")
+    med = np.median(np.array(ratios), axis=0)
+    return {"w_ratio": float(med[0]), "h_ratio": float(med[1])}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from grasp.evaluation.metrics import ANGLE_THRESHOLD, IOU_THRESHOLD, correct, topk_accuracy
+from grasp.evaluation.metrics import ANGLE_THRESHOLD, IOU_THRESHOLD, correct, size_ratio, topk_accuracy
 from grasp.geometry import rect_iou
 
 GT = np.array([[100.0, 100.0, 40.0, 20.0, 0.0]])
@@ -128,3 +128,16 @@ def test_scorerect_partial_overlap():
     acc_iou = topk_accuracy([pred], [gt], overlap="iou")
     acc_sr = topk_accuracy([pred], [gt], overlap="scorerect")
     assert acc_iou["top1"] == 0.0 and acc_sr["top1"] == 1.0
+
+
+def test_size_ratio_is_the_median_over_images_against_the_nearest_label():
+    gt = np.array([[50.0, 50.0, 40.0, 20.0, 0.0], [150.0, 150.0, 80.0, 40.0, 0.0]])
+    preds = [np.array([[52.0, 50.0, 20.0, 10.0, 0.0], [150.0, 150.0, 80.0, 40.0, 0.0]]),  # top-1 half size
+             np.array([[149.0, 151.0, 80.0, 60.0, 0.3]]),  # nearest is the second label
+             np.array([[50.0, 50.0, 40.0, 20.0, 0.0]])]
+    r = size_ratio(preds, [gt, gt, gt])
+    assert r == {"w_ratio": 1.0, "h_ratio": 1.0}
+    r = size_ratio(preds[:2], [gt, gt])
+    assert r["w_ratio"] == pytest.approx(0.75) and r["h_ratio"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="no image"):
+        size_ratio([np.zeros((0, 5))], [gt])
