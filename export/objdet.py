@@ -25,6 +25,7 @@ import torch
 from export.onnx_export import ExportReport, PredictContract
 from grasp.models.objdet import ObjDet, load_objdet
 from grasp.objdet_post import OBJDET_MODEL_NAME
+from grasp.onnx_contract import open_session
 
 OPSET = 17
 PARITY_ATOL = 1e-3  # pixels / score units
@@ -74,9 +75,7 @@ def export_objdet(
 
 def parity_check(model: ObjDet, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
     """Max abs difference of ``boxes`` and ``scores`` between torch and onnxruntime on images (N, S, S, 3)."""
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    session = open_session(onnx_path)
     x = np.ascontiguousarray(images.transpose(0, 3, 1, 2), dtype=np.float32)
     boxes_o, scores_o = session.run(["boxes", "scores"], {"image": x})
     with torch.no_grad():

@@ -1,13 +1,4 @@
-"""Export a grasp checkpoint to ONNX in the serving contract.
-
-Contract (read by ``service/`` and ``sim/``):
-
-* input ``image``: float32 [N, 3, S, S], RGB 0..255 (normalisation is in the graph);
-* outputs ``rects`` float32 [N, K, 5] (network-input pixels, ``grasp.geometry``
-  convention) and ``scores`` float32 [N, K] in [0, 1];
-* ``metadata_props``: model_name, model_version, input_size, object_scale,
-  mean, std, anchors, config, val_accuracy, checkpoint.
-"""
+"""Export a grasp checkpoint to ONNX in the serving contract (:mod:`grasp.onnx_contract` states it)."""
 
 from __future__ import annotations
 
@@ -23,6 +14,7 @@ from torch import nn
 
 from grasp.framing import DEFAULT_SCALE
 from grasp.models import load_checkpoint
+from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES, open_session
 
 OPSET = 17
 PARITY_ATOL = 1e-2  # pixels / score units; float32 kernels differ between torch and onnxruntime
@@ -86,9 +78,9 @@ def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
         # the legacy exporter warns about itself and about instance norm, which uses the
         # input's statistics in eval mode too (the behaviour we want)
         warnings.simplefilter("ignore")
-        torch.onnx.export(PredictContract(model), (dummy,), str(out), input_names=["image"],
-                          output_names=["rects", "scores"], opset_version=OPSET, dynamo=False,
-                          dynamic_axes={"image": {0: "batch"}, "rects": {0: "batch"}, "scores": {0: "batch"}})
+        torch.onnx.export(PredictContract(model), (dummy,), str(out), input_names=[INPUT_NAME],
+                          output_names=list(OUTPUT_NAMES), opset_version=OPSET, dynamo=False,
+                          dynamic_axes={n: {0: "batch"} for n in (INPUT_NAME, *OUTPUT_NAMES)})
     proto = onnx.load(str(out))
     meta = _metadata(ckpt, model, version, checkpoint)
     onnx.helper.set_model_props(proto, meta)
@@ -103,11 +95,9 @@ def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
 
 def parity_check(model: nn.Module, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
     """Max abs difference of ``rects`` and ``scores`` between torch and onnxruntime on ``images``."""
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    session = open_session(onnx_path)
     x = np.ascontiguousarray(images.transpose(0, 3, 1, 2), dtype=np.float32)
-    rects_o, scores_o = session.run(["rects", "scores"], {"image": x})
+    rects_o, scores_o = session.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
     with torch.no_grad():
         rects_t, scores_t = model.eval().predict(torch.from_numpy(x))
     return {"rects": float(np.abs(rects_o - rects_t.numpy()).max()),

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-INPUT_NAME = "image"
-OUTPUT_NAMES = ("rects", "scores")
+from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES, open_session
+
 PLATFORM = "onnxruntime_onnx"
 MODEL_FILE = "model.onnx"
 CONFIG_FILE = "config.pbtxt"
@@ -84,9 +84,7 @@ def _version(meta: dict[str, str]) -> int:
 
 def inspect_model(onnx_path: Path) -> tuple[dict[str, str], bool, tuple[Tensor, ...], tuple[Tensor, ...]]:
     """Metadata, whether the batch is dynamic, and the tensors with exact dims (per image when batched)."""
-    import onnxruntime as ort
-
-    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    sess = open_session(onnx_path)
     meta = dict(sess.get_modelmeta().custom_metadata_map)
     (inp,) = sess.get_inputs()
     if inp.name != INPUT_NAME:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from grasp.onnx_contract import ProviderError
 from service.app import Service
 from service.settings import Settings
 
@@ -54,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
         service.serve()
     except OSError as e:  # a port in use, an address not on this machine
         log.error("cannot serve: %s", e)
+        return EXIT_BAD_CONFIG
+    except ProviderError as e:  # onnxruntime built a session on another provider than asked
+        log.error("cannot start: %s", e)
         return EXIT_BAD_CONFIG
     return 0
 

@@ -23,6 +23,7 @@ import cv2
 import grpc
 import uvicorn
 
+from grasp.onnx_contract import Placement
 from service.detector import Detector
 from service.engine import Engine, EngineConfig, find_models
 from service.grpc_server import create_server
@@ -49,9 +50,11 @@ class _Uvicorn(uvicorn.Server):
 
 
 def engine_config(settings: Settings) -> EngineConfig:
+    placement = Placement(settings.provider, settings.device_id, settings.precision, settings.trt_cache_dir)
     return EngineConfig(sessions=settings.sessions, intra_op_threads=settings.intra_op_threads,
                         max_batch=settings.max_batch, max_wait_ms=settings.max_wait_ms,
-                        queue_size=settings.queue_size, warmup_runs=settings.warmup_runs)
+                        queue_size=settings.queue_size, warmup_runs=settings.warmup_runs,
+                        placement=placement, io_binding=settings.io_binding)
 
 
 def event_loop_factory(name: str) -> Callable[[], asyncio.AbstractEventLoop] | None:

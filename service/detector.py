@@ -1,7 +1,9 @@
 """One detection request from bytes to ranked grasps, shared by the HTTP and gRPC front ends.
 
 decode + frame to network input (decode thread pool) -> engine queue and
-session -> ``rank_grasps`` + ``Framing.to_frame`` (in the engine's worker).
+session -> ``rank_grasps`` + ``Framing.to_frame`` (in the engine's worker, or with
+``postprocess = "pool"`` handed straight from the worker to the decode pool, so a GPU
+worker is back at its next batch at once).
 The event loop only awaits.  Deadlines are checked before each stage; the
 engine drops expired jobs before compute.
 """
@@ -13,7 +15,7 @@ import contextlib
 import io
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 from typing import Any, TypeVar
@@ -153,6 +155,7 @@ class Detector:
         self.draining = False
         metrics.in_flight.set_function(lambda: self.in_flight)
         self._pool = ThreadPoolExecutor(settings.decode_threads, thread_name_prefix="decode")
+        self._rank_in_pool = settings.postprocess == "pool"
 
     @property
     def ready(self) -> bool:
@@ -213,6 +216,18 @@ class Detector:
         ranked = rank_grasps(rects, scores, top_k=params.top_k, min_score=params.min_score)
         return _Ranked(framing.to_frame(ranked.rects), ranked.scores, stats, time.monotonic() - t0)
 
+    def _ranker(self, params: Params, framing: Framing) -> Callable[..., _Ranked | Future]:
+        """The engine's ``finish`` callback: rank in the worker, or hand the rows to the decode pool."""
+        rank = partial(self._rank, params, framing)
+        if not self._rank_in_pool:
+            return rank
+        return lambda rects, scores, stats: self._pool.submit(rank, rects, scores, stats)
+
+    async def _ranked(self, future: Future) -> _Ranked:
+        """The ranked grasps of a job submitted with :meth:`_ranker`."""
+        result = await asyncio.wrap_future(future)
+        return await asyncio.wrap_future(result) if self._rank_in_pool else result
+
     @staticmethod
     def _check(deadline: float, stage: str) -> None:
         if time.monotonic() >= deadline:
@@ -224,10 +239,10 @@ class Detector:
         prep = await self.run_in_pool(self._prepare, data, params)
         self._check(deadline, "inference")
         runner = self.engine.runner(params.model.name)
-        future = runner.submit(prep.net, deadline, partial(self._rank, params, prep.framing))
+        future = runner.submit(prep.net, deadline, self._ranker(params, prep.framing))
         try:
             async with asyncio.timeout(deadline - time.monotonic()):
-                ranked: _Ranked = await asyncio.wrap_future(future)
+                ranked = await self._ranked(future)
         except TimeoutError:
             raise ServiceError(ErrorKind.DEADLINE_EXCEEDED, "deadline passed during inference") from None
         name = params.model.name
@@ -310,11 +325,11 @@ class Detector:
         # rank many candidates: the grasps on the object need not be among the frame's top_k
         wide = Params(params.model, self.settings.max_top_k, params.min_score, params.scale)
         g_future = self.engine.runner(params.model.name).submit(prep.net, deadline,
-                                                               partial(self._rank, wide, prep.framing))
+                                                               self._ranker(wide, prep.framing))
         d_future = self.engine.runner(det_info.name).submit(img, deadline, partial(self._decode, det_info, lb))
         try:
             async with asyncio.timeout(deadline - time.monotonic()):
-                ranked, decoded = await asyncio.gather(asyncio.wrap_future(g_future), asyncio.wrap_future(d_future))
+                ranked, decoded = await asyncio.gather(self._ranked(g_future), asyncio.wrap_future(d_future))
         except TimeoutError:
             raise ServiceError(ErrorKind.DEADLINE_EXCEEDED, "deadline passed during inference") from None
         t0 = time.monotonic()

@@ -12,6 +12,14 @@ Two ways to use the cores (docs/SERVICE.md has the measurements):
 *batching* (1 session, ``intra_op_threads`` = cores, ``max_batch`` > 1).
 ``InferenceSession.run`` releases the GIL, so parallel sessions really run in parallel.
 
+Where a model runs (``cpu``, ``cuda``, ``tensorrt``; fp32 or fp16) is the engine's
+:class:`grasp.onnx_contract.Placement`; sessions are opened by
+:func:`grasp.onnx_contract.open_session`, which states the fallback rules.  A provider
+that is not there fails in :class:`Engine`'s constructor, before the service listens.
+On a GPU every batch size up to ``max_batch`` is warmed up (each new shape costs a
+kernel search there), and ``io_binding`` runs batches through
+:class:`grasp.onnx_contract.BoundRunner`.
+
 Admission is bounded: :meth:`Engine.admit` counts a request from before its body
 is read until it is answered and refuses (QUEUE_FULL) beyond ``queue_size`` plus
 what the sessions can hold, so a rejection costs microseconds and the queue never
@@ -36,13 +44,21 @@ import numpy as np
 import onnxruntime as ort
 
 from grasp.objdet_post import OBJDET_MODEL_NAME, DetectorInfo, detector_info
+from grasp.onnx_contract import (
+    CPU,
+    INPUT_NAME,
+    OUTPUT_NAMES,
+    REQUIRED_METADATA,
+    BoundRunner,
+    Placement,
+    check_available,
+    open_session,
+)
 from service.errors import ErrorKind, ServiceError
 from service.metrics import Metrics
 
 log = logging.getLogger(__name__)
 
-INPUT_NAME = "image"
-OUTPUT_NAMES = ("rects", "scores")
 MODEL_SUFFIX = "grasp"  # "multigrasp" is also called "multi"
 GRASP, DETECTOR = "grasp", "detector"  # ModelInfo.kind
 DETECTOR_OBJECT_SCALE = 1.0  # detectors letterbox the frame themselves
@@ -100,6 +116,8 @@ class EngineConfig:
     max_wait_ms: float = 0.0
     queue_size: int = 16
     warmup_runs: int = 3
+    placement: Placement = CPU
+    io_binding: bool = False
 
 
 @dataclass(frozen=True)
@@ -120,24 +138,6 @@ class _Job:
     future: Future = field(default_factory=Future)
 
 
-def session_options(intra_op_threads: int) -> ort.SessionOptions:
-    """Deliberate thread settings: ``intra_op_threads`` threads, no spinning, sequential execution."""
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = intra_op_threads
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    # Spinning threads steal the cores other sessions need (measured: 3.1 vs 5.5 img/s).
-    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    so.add_session_config_entry("session.inter_op.allow_spinning", "0")
-    return so
-
-
-def _open_session(path: Path, intra_op_threads: int) -> ort.InferenceSession:
-    return ort.InferenceSession(str(path), session_options(intra_op_threads),
-                                providers=["CPUExecutionProvider"])
-
-
 def _specs(args: list) -> list[TensorSpec]:
     return [TensorSpec(a.name, ORT_DATATYPES.get(a.type, a.type),
                        [d if isinstance(d, int) else -1 for d in a.shape]) for a in args]
@@ -150,7 +150,7 @@ def _is_detector(meta: dict[str, str]) -> bool:
 
 def read_model_info(path: Path) -> ModelInfo:
     """Open ``path`` once and check it against the ONNX model contract (grasp model or object detector)."""
-    sess = _open_session(path, 1)
+    sess = open_session(path, CPU, intra_op_threads=1)  # metadata and shapes only
     meta = dict(sess.get_modelmeta().custom_metadata_map)
     inputs, outputs = _specs(sess.get_inputs()), _specs(sess.get_outputs())
     if _is_detector(meta):
@@ -167,7 +167,7 @@ def read_model_info(path: Path) -> ModelInfo:
         problems.append(f"inputs {[i.name for i in inputs]} are not [{INPUT_NAME!r}]")
     if not set(OUTPUT_NAMES) <= {o.name for o in outputs}:
         problems.append(f"outputs {[o.name for o in outputs]} lack {OUTPUT_NAMES}")
-    for key in ("model_name", "input_size", "object_scale"):
+    for key in REQUIRED_METADATA:
         if key not in meta:
             problems.append(f"metadata lacks {key!r}")
     if problems:
@@ -209,24 +209,49 @@ class ModelRunner:
         # a model exported with a static batch of 1 (e.g. Ultralytics' default) runs one image at a time
         self.max_batch = 1 if info.inputs and info.inputs[0].shape[:1] == [1] else config.max_batch
         self.capacity = config.queue_size + config.sessions * self.max_batch
+        self.session_providers: list[str] = []  # what onnxruntime built the sessions on (set by start)
         metrics.queue_depth.labels(info.name).set_function(lambda: len(self._queue))
 
     def start(self) -> None:
         """Open and warm up every session, then start the workers (blocking)."""
+        placement = self.config.placement
         for i in range(self.config.sessions):
-            sess = _open_session(self.info.path, self.config.intra_op_threads)
-            self._warm_up(sess)
-            t = threading.Thread(target=self._work, args=(sess,), name=f"{self.info.alias}-session-{i}",
+            sess = open_session(self.info.path, placement, self.config.intra_op_threads, self.max_batch,
+                                self.info.input_size)
+            self.session_providers = sess.get_providers()
+            run = self._runner(sess)
+            self._warm_up(run)
+            t = threading.Thread(target=self._work, args=(run,), name=f"{self.info.alias}-session-{i}",
                                  daemon=True)
             t.start()
             self._threads.append(t)
 
-    def _warm_up(self, sess: ort.InferenceSession) -> None:
+    def _runner(self, sess: ort.InferenceSession) -> Callable[[np.ndarray], list[np.ndarray]]:
+        """``x -> outputs`` through I/O binding or plain ``run`` (one per worker thread)."""
+        if self.config.io_binding:
+            return BoundRunner(sess, self.config.placement, self.info.input_name, self.info.output_names).run
+        names, input_name = self.info.output_names, self.info.input_name
+        return lambda x: sess.run(names, {input_name: x})
+
+    def warmup_batches(self) -> list[int]:
+        """Batch sizes run at start: 1 and ``max_batch``; on a GPU every size (each new shape costs a
+        kernel search there, seconds at the first request otherwise)."""
+        if self.config.placement.provider == "cpu":
+            return sorted({1, self.max_batch})
+        return list(range(1, self.max_batch + 1))
+
+    def _warm_up(self, run: Callable[[np.ndarray], list[np.ndarray]]) -> None:
         size = self.info.input_size
-        for batch in sorted({1, self.max_batch}):
+        for batch in self.warmup_batches():
             x = np.zeros((batch, 3, size, size), np.float32)
             for _ in range(self.config.warmup_runs):
-                sess.run(self.info.output_names, {self.info.input_name: x})
+                run(x)
+
+    @property
+    def execution(self) -> dict[str, Any]:
+        """Where this model runs: provider, device, precision, I/O binding, onnxruntime's provider list."""
+        return {**self.config.placement.describe(), "io_binding": self.config.io_binding,
+                "onnxruntime_providers": list(self.session_providers)}
 
     @contextlib.contextmanager
     def admit(self) -> Iterator[None]:
@@ -301,7 +326,7 @@ class ModelRunner:
             live.append(job)
         return live
 
-    def _work(self, sess: ort.InferenceSession) -> None:
+    def _work(self, run: Callable[[np.ndarray], list[np.ndarray]]) -> None:
         model = self.info.name
         while (batch := self._take_batch()) is not None:
             live = self._live(batch)
@@ -313,7 +338,7 @@ class ModelRunner:
                                          dtype=np.float32)  # (B, 3, S, S)
                 if self.info.detector is not None and self.info.detector.input_scale != 1.0:
                     x *= np.float32(self.info.detector.input_scale)
-                outs = sess.run(self.info.output_names, {self.info.input_name: x})
+                outs = run(x)
             except Exception as e:  # onnxruntime raises its own exception types
                 log.exception("inference failed on %s", model)
                 for job in live:
@@ -349,12 +374,14 @@ class Engine:
     """Every loaded model's runner."""
 
     def __init__(self, infos: list[ModelInfo], config: EngineConfig, metrics: Metrics) -> None:
+        check_available(config.placement)  # a missing provider fails here, before the service listens
         self.config = config
         self.runners = {i.name: ModelRunner(i, config, metrics) for i in infos}
         for info in infos:
             metrics.model_info.labels(info.name).info({
                 "version": info.version, "input_size": str(info.input_size),
-                "object_scale": str(info.object_scale), "file": info.path.name})
+                "object_scale": str(info.object_scale), "file": info.path.name,
+                **config.placement.describe()})
 
     @property
     def models(self) -> dict[str, ModelInfo]:
@@ -374,10 +401,13 @@ class Engine:
         for runner in self.runners.values():
             t0 = time.monotonic()
             runner.start()
-            log.info("loaded model %s (%s) version %s from %s: %d session(s) x %d thread(s), max batch %d, "
-                     "warm in %.2f s", runner.info.name, runner.info.alias, runner.info.version,
-                     runner.info.path, self.config.sessions, self.config.intra_op_threads,
-                     self.config.max_batch, time.monotonic() - t0)
+            ex = runner.execution
+            log.info("loaded model %s (%s) version %s from %s on provider %s, device %s, precision %s "
+                     "(onnxruntime providers %s, I/O binding %s): %d session(s) x %d thread(s), max batch %d, "
+                     "max wait %.1f ms, warm in %.2f s", runner.info.name, runner.info.alias, runner.info.version,
+                     runner.info.path, ex["provider"], ex["device"], ex["precision"], ex["onnxruntime_providers"],
+                     "on" if ex["io_binding"] else "off", self.config.sessions, self.config.intra_op_threads,
+                     runner.max_batch, self.config.max_wait_ms, time.monotonic() - t0)
 
     def runner(self, name: str) -> ModelRunner:
         """The runner of ``name`` ("multigrasp" or its alias "multi"); INVALID_ARGUMENT when unknown."""

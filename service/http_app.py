@@ -131,8 +131,9 @@ async def read_image(request: Request, limit: int) -> bytes:
         await form.close()
 
 
-def model_metadata(info: ModelInfo) -> dict[str, Any]:
-    """Open Inference Protocol model metadata."""
+def model_metadata(info: ModelInfo, execution: dict[str, Any]) -> dict[str, Any]:
+    """Open Inference Protocol model metadata, and where the model runs (``execution``: provider, device,
+    precision, I/O binding, onnxruntime's providers)."""
     return {
         "name": info.name,
         "versions": [info.version],
@@ -140,6 +141,7 @@ def model_metadata(info: ModelInfo) -> dict[str, Any]:
         "inputs": [vars(s) for s in info.inputs],
         "outputs": [vars(s) for s in info.outputs],
         "parameters": {"alias": info.alias, **info.metadata},
+        "execution": execution,
     }
 
 
@@ -228,7 +230,8 @@ def create_app(detector: Detector, metrics: Metrics) -> FastAPI:
 
     @app.get("/v2/models/{name}", summary="Model metadata (name or alias)")
     async def model_meta(name: str) -> dict:
-        return model_metadata(_model(name))
+        info = _model(name)
+        return model_metadata(info, detector.engine.runner(info.name).execution)
 
     @app.get("/v2/models/{name}/ready", summary="Model ready (503 otherwise)")
     async def model_ready(name: str) -> JSONResponse:

@@ -10,13 +10,18 @@ import os
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 # The shipped models: the repository's models/ folder, found from this package, not the CWD.
 DEFAULT_MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 MIB = 1024 * 1024
 CPU_COUNT = os.cpu_count() or 1
+# Engine settings a GPU provider gets unless they are set (docs/SERVICE.md "Execution providers"): two
+# sessions so one prepares its batch while the other runs, batches of up to 32 within 2 ms, room for
+# 32 concurrent streams in the queue, and ranking spread over the host's threads instead of the worker's.
+GPU_ENGINE_DEFAULTS = {"sessions": 2, "intra_op_threads": 1, "max_batch": 32, "max_wait_ms": 2.0,
+                       "queue_size": 64, "postprocess": "pool"}
 
 
 class Settings(BaseSettings):
@@ -54,6 +59,27 @@ class Settings(BaseSettings):
                             "bounds an accepted request's wait to about (queue_size + sessions) service times")
     decode_threads: int = Field(CPU_COUNT, ge=1, description="threads decoding and preparing images")
     warmup_runs: int = Field(3, ge=0, description="inference runs per session and batch size at start")
+
+    # Execution provider and GPU batching (issue 16; docs/SERVICE.md "Execution providers")
+    provider: Literal["cpu", "cuda", "tensorrt"] = Field(
+        "cpu", description="onnxruntime execution provider; cuda and tensorrt need the gpu extra and fail at "
+        "start when absent; a GPU provider changes the engine defaults to GPU_ENGINE_DEFAULTS")
+    device_id: int = Field(0, ge=0, description="GPU ordinal for cuda / tensorrt")
+    precision: Literal["fp32", "fp16"] = Field(
+        "fp32", description="fp16: TensorRT fp16 engines, or the graph converted to fp16 (cuda, cpu)")
+    io_binding: bool = Field(False, description="run batches through onnxruntime I/O binding")
+    postprocess: Literal["worker", "pool"] = Field(
+        "worker", description="where grasps are ranked: in the inference worker (CPU default) or on the "
+        "decode_threads pool, so a GPU worker goes straight back to its next batch")
+    trt_cache_dir: Path | None = Field(None, description="TensorRT engine and timing cache folder")
+
+    @model_validator(mode="after")
+    def _gpu_engine_defaults(self) -> Settings:
+        if self.provider != "cpu":
+            for name, value in GPU_ENGINE_DEFAULTS.items():
+                if name not in self.model_fields_set:
+                    setattr(self, name, value)
+        return self
 
     # Interpreter (applied by service.__main__.main; see docs/SERVICE.md for the measurements)
     event_loop: Literal["uvloop", "asyncio"] = Field(

@@ -14,6 +14,7 @@ from export import export_onnx
 from export.onnx_export import PARITY_ATOL
 from grasp.data import CornellDataset
 from grasp.models import build_model, save_checkpoint
+from grasp.onnx_contract import METADATA_KEYS
 
 CORNELL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cornell-crops"
 
@@ -35,6 +36,7 @@ def test_export_checks_parity_and_writes_the_contract(tmp_path, arch, cfg):
     proto = onnx.load(str(tmp_path / "m.onnx"))
     assert proto.opset_import[0].version >= 17
     meta = {p.key: p.value for p in proto.metadata_props}
+    assert sorted(meta) == sorted(METADATA_KEYS)  # the contract module names every key the export writes
     assert meta["model_name"] == arch and meta["model_version"] == "7" and meta["input_size"] == "224"
     assert json.loads(meta["val_accuracy"]) == {"top1": 0.5, "top5": 0.7}
     assert json.loads(meta["anchors"]) == cfg.get("anchors", [])

@@ -10,9 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+import onnxruntime as ort
 import pytest
 from onnx import TensorProto, helper
 
+from grasp.onnx_contract import CPU, OUTPUT_NAMES, Placement, ProviderError, open_session, session_options
 from service.engine import (
     Engine,
     EngineConfig,
@@ -20,7 +22,6 @@ from service.engine import (
     RunStats,
     find_models,
     read_model_info,
-    session_options,
 )
 from service.errors import ErrorKind, ServiceError
 from service.metrics import Metrics
@@ -38,6 +39,10 @@ def _far() -> float:
 
 def _record(rects: np.ndarray, scores: np.ndarray, stats: RunStats) -> tuple[RunStats, str, tuple]:
     return stats, threading.current_thread().name, (rects.shape, scores.shape)
+
+
+def _outputs(rects: np.ndarray, scores: np.ndarray, stats: RunStats) -> tuple[np.ndarray, np.ndarray, int]:
+    return rects.copy(), scores.copy(), stats.batch_size
 
 
 @pytest.fixture()
@@ -163,3 +168,45 @@ def test_find_models_needs_contract_conforming_files(tmp_path):
     with pytest.raises(ValueError, match="does not follow the ONNX model contract") as info:
         find_models(tmp_path)
     assert "'image'" in str(info.value) and "model_name" in str(info.value)
+
+
+@pytest.mark.skipif("CUDAExecutionProvider" in ort.get_available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.parametrize("provider", ["cuda", "tensorrt"])
+def test_a_gpu_provider_that_is_not_there_fails_when_the_engine_is_built(models_dir, provider):
+    with pytest.raises(ProviderError) as info:
+        Engine(find_models(models_dir), EngineConfig(placement=Placement(provider)), Metrics())
+    message = str(info.value)
+    assert f"execution provider {provider!r}" in message and "not available" in message
+    assert "CPUExecutionProvider" in message and "gpu extra" in message and "provider=cpu" in message
+
+
+def test_io_binding_gives_the_outputs_of_a_plain_run(runner_factory, slow_models_dir):
+    runner = runner_factory(sessions=1, max_batch=4, max_wait_ms=500, queue_size=8, io_binding=True)
+    assert runner.execution["io_binding"] is True
+    images = [np.random.default_rng(i).integers(0, 256, (224, 224, 3), dtype=np.uint8) for i in range(4)]
+    bound = [f.result(WAIT_S) for f in [runner.submit(img, _far(), _outputs) for img in images]]
+    assert [b for _, _, b in bound] == [4, 4, 4, 4]  # one batch, through the binding
+    sess = open_session(slow_models_dir / "multigrasp.onnx", CPU, intra_op_threads=1)
+    x = np.stack(images).transpose(0, 3, 1, 2).astype(np.float32)
+    rects, scores = sess.run(list(OUTPUT_NAMES), {"image": x})
+    for i, (r, s, _) in enumerate(bound):
+        np.testing.assert_allclose(r, rects[i], rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(s, scores[i], rtol=1e-5, atol=1e-6)
+
+
+def test_the_runner_reports_where_it_runs_and_warms_every_batch_size_it_needs(runner_factory):
+    runner = runner_factory(sessions=1, max_batch=4)
+    assert runner.execution == {"provider": "cpu", "device": "cpu", "precision": "fp32", "io_binding": False,
+                                "onnxruntime_providers": ["CPUExecutionProvider"]}
+    assert runner.warmup_batches() == [1, 4]
+
+
+def test_fp16_on_the_cpu_runs_a_converted_graph_close_to_fp32(runner_factory):
+    runner = runner_factory(sessions=1, max_batch=2, max_wait_ms=500, placement=Placement(precision="fp16"))
+    plain = runner_factory(sessions=1, max_batch=2, max_wait_ms=500)
+    assert runner.execution["precision"] == "fp16"
+    img = _image()
+    r16, s16, _ = runner.submit(img, _far(), _outputs).result(WAIT_S)
+    r32, s32, _ = plain.submit(img, _far(), _outputs).result(WAIT_S)
+    assert r16.dtype == np.float32 and r16.shape == r32.shape  # fp32 inputs and outputs kept
+    assert 0 < np.abs(s16 - s32).max() < 0.02  # really another graph, and close

@@ -262,6 +262,8 @@ def test_health_and_model_metadata(http, svc):
     outputs = {o["name"]: o for o in meta["outputs"]}
     assert outputs["rects"]["shape"][-1] in (5, -1) and outputs["scores"]["datatype"] == "FP32"
     assert meta["parameters"]["object_scale"] == str(info.object_scale)
+    assert meta["execution"] == {"provider": "cpu", "device": "cpu", "precision": "fp32", "io_binding": False,
+                                 "onnxruntime_providers": ["CPUExecutionProvider"]}
     assert http.get("/v2/models/single/ready").json() == {"name": "singlegrasp", "ready": True}
     r = http.get("/v2/models/nope")
     assert r.status_code == 404 and r.json()["error"]["code"] == "not_found"

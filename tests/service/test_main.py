@@ -15,6 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
+import onnxruntime as ort
 import pytest
 from service_testlib import camera_frame, encode, wait_ready, wait_until
 
@@ -158,6 +159,18 @@ def test_bad_configuration_exits_with_a_clear_message(args, words):
                          timeout=120)
     assert out.returncode == 2
     assert words in out.stdout + out.stderr
+
+
+@pytest.mark.skipif("CUDAExecutionProvider" in ort.get_available_providers(), reason="this onnxruntime has CUDA")
+def test_a_provider_that_is_not_there_fails_at_start_not_at_the_first_request(models_dir):
+    # this machine's onnxruntime has no CUDA provider: asking for it must stop the start, before listening
+    out = subprocess.run([sys.executable, "-m", "service", "--models", str(models_dir), "--host", "127.0.0.1",
+                          "--http-port", "0", "--grpc-port", "0"], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "GRASP_PROVIDER": "cuda"})
+    assert out.returncode == 2
+    log = out.stdout + out.stderr
+    assert "cannot start" in log and "execution provider 'cuda' (CUDAExecutionProvider) is not available" in log
+    assert "CPUExecutionProvider" in log and "gpu extra" in log and "listening" not in log
 
 
 def test_port_in_use_exits_with_a_clear_message(models_dir):

@@ -76,4 +76,5 @@ def test_metrics_move_with_traffic(http, svc):
     assert _get(after, "grasp_in_flight_requests") == 0
     info = svc.service.engine.runner("multi").info
     assert any(name == "grasp_model_info" and ("model", "multigrasp") in labels and
-               ("version", info.version) in labels for name, labels in after)
+               ("version", info.version) in labels and ("provider", "cpu") in labels and ("device", "cpu") in labels
+               and ("precision", "fp32") in labels for name, labels in after)

@@ -8,7 +8,7 @@ import pytest
 from pydantic import ValidationError
 
 from service.__main__ import parse_args
-from service.settings import DEFAULT_MODELS_DIR, Settings
+from service.settings import DEFAULT_MODELS_DIR, GPU_ENGINE_DEFAULTS, Settings
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -34,3 +34,20 @@ def test_bad_values_are_refused(monkeypatch):
     monkeypatch.setenv("GRASP_QUEUE_SIZE", "0")
     with pytest.raises(ValidationError, match="queue_size"):
         Settings()
+
+
+def test_a_gpu_provider_brings_gpu_engine_defaults_unless_they_are_set(monkeypatch):
+    cpu = Settings()
+    assert (cpu.provider, cpu.precision, cpu.io_binding, cpu.postprocess) == ("cpu", "fp32", False, "worker")
+    assert cpu.max_batch == 1  # the CPU defaults stay what docs/SERVICE.md measured
+    monkeypatch.setenv("GRASP_PROVIDER", "tensorrt")
+    monkeypatch.setenv("GRASP_MAX_BATCH", "16")
+    gpu = Settings(precision="fp16")
+    assert (gpu.provider, gpu.precision, gpu.max_batch) == ("tensorrt", "fp16", 16)  # set: kept
+    for name, value in GPU_ENGINE_DEFAULTS.items():
+        if name != "max_batch":
+            assert getattr(gpu, name) == value, name
+    with pytest.raises(ValidationError, match="provider"):
+        Settings(provider="rocm")
+    with pytest.raises(ValidationError, match="precision"):
+        Settings(precision="int8")

@@ -1,0 +1,80 @@
+"""grasp.onnx_contract: placements, the providers list onnxruntime gets, and sessions opened on the CPU."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+
+from grasp.onnx_contract import (
+    CPU,
+    INPUT_NAME,
+    OUTPUT_NAMES,
+    BoundRunner,
+    Placement,
+    ProviderError,
+    open_session,
+)
+
+MODEL = Path(__file__).resolve().parents[1] / "models" / "multigrasp.onnx"
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory) -> Path:
+    if MODEL.exists():
+        return MODEL
+    from service.standin import write_standin_models
+
+    out = tmp_path_factory.mktemp("standin")
+    write_standin_models(out)
+    return out / "multigrasp.onnx"
+
+
+def test_placements_name_their_provider_device_and_precision():
+    assert CPU.describe() == {"provider": "cpu", "device": "cpu", "precision": "fp32"}
+    assert Placement("cuda", 1, "fp16").describe() == {"provider": "cuda", "device": "cuda:1", "precision": "fp16"}
+    with pytest.raises(ProviderError, match="unknown provider 'rocm'"):
+        Placement("rocm")
+    with pytest.raises(ProviderError, match="unknown precision"):
+        Placement(precision="int8")
+
+
+def test_fallback_order_and_provider_options():
+    assert CPU.providers() == [("CPUExecutionProvider", {})]
+    cuda = Placement("cuda", 1).providers()
+    assert [name for name, _ in cuda] == ["CUDAExecutionProvider", "CPUExecutionProvider"]
+    assert cuda[0][1]["device_id"] == 1
+    trt = Placement("tensorrt", 0, "fp16", Path("/cache")).providers(max_batch=32, input_size=224)
+    assert [name for name, _ in trt] == ["TensorrtExecutionProvider", "CUDAExecutionProvider",
+                                         "CPUExecutionProvider"]
+    opts = trt[0][1]
+    assert opts["trt_fp16_enable"] is True and opts["trt_engine_cache_path"] == "/cache"
+    assert opts["trt_profile_min_shapes"] == "image:1x3x224x224"
+    assert opts["trt_profile_max_shapes"] == opts["trt_profile_opt_shapes"] == "image:32x3x224x224"
+    assert Placement("tensorrt").providers()[0][1]["trt_fp16_enable"] is False
+    # TensorRT takes fp16 as a build flag; the other providers run a converted graph
+    assert not Placement("tensorrt", precision="fp16").converts_to_fp16
+    assert Placement("cuda", precision="fp16").converts_to_fp16 and Placement(precision="fp16").converts_to_fp16
+
+
+@pytest.mark.skipif("CUDAExecutionProvider" in ort.get_available_providers(), reason="this onnxruntime has CUDA")
+def test_open_session_refuses_a_missing_provider(model_path):
+    with pytest.raises(ProviderError, match="'cuda' .* is not available"):
+        open_session(model_path, Placement("cuda"))
+
+
+def test_open_session_and_io_binding_on_the_cpu(model_path):
+    sess = open_session(model_path, CPU, intra_op_threads=1)
+    assert sess.get_providers() == ["CPUExecutionProvider"]
+    x = np.random.default_rng(0).integers(0, 256, (3, 3, 224, 224)).astype(np.float32)
+    plain = sess.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
+    bound = BoundRunner(sess, CPU, INPUT_NAME, list(OUTPUT_NAMES))
+    for _ in range(2):  # the binding is reused batch after batch
+        got = bound.run(x)
+        assert [g.shape for g in got] == [p.shape for p in plain]
+        for g, p in zip(got, plain, strict=True):
+            np.testing.assert_array_equal(g, p)
+    smaller = bound.run(x[:1])  # a new batch size through the same binding
+    np.testing.assert_array_equal(smaller[1], sess.run(["scores"], {INPUT_NAME: x[:1]})[0])
