@@ -155,11 +155,15 @@ def open_session(path: str | Path, placement: Placement = CPU, intra_op_threads:
                  input_size: int | None = None, spinning: bool = False):
     """An ``InferenceSession`` on ``path`` placed as asked; :class:`ProviderError` when it cannot be.
 
-    ``max_batch`` and ``input_size`` size TensorRT's optimisation profile (ignored elsewhere).
+    ``max_batch`` and ``input_size`` size TensorRT's optimisation profile (ignored elsewhere; for
+    TensorRT without ``input_size`` it is read from the model's metadata).
     """
     import onnxruntime as ort
 
     check_available(placement)
+    if placement.provider == "tensorrt" and input_size is None:
+        meta = ort.InferenceSession(str(path), providers=[PROVIDERS["cpu"]]).get_modelmeta().custom_metadata_map
+        input_size = int(meta.get("input_size", 0)) or None
     model: str | bytes = to_fp16(path) if placement.converts_to_fp16 else str(path)
     sess = ort.InferenceSession(model, session_options(intra_op_threads, spinning),
                                 providers=placement.providers(max_batch, input_size))

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from grasp.evaluation.metrics import topk_accuracy
+from grasp.onnx_contract import CPU, INPUT_NAME, OUTPUT_NAMES, Placement, open_session
 from grasp.postprocess import rank_grasps
 
 EVAL_BATCH = 32
@@ -36,21 +37,20 @@ class TorchPredictor:
 
 
 class OnnxPredictor:
-    """Runs an exported ONNX model with onnxruntime, same call signature as :class:`TorchPredictor`."""
+    """Runs an exported ONNX model with onnxruntime, same call signature as :class:`TorchPredictor`.
 
-    def __init__(self, path: str, threads: int = 0) -> None:
-        import onnxruntime as ort
+    ``placement`` (default: CPU, fp32) picks provider, device and precision (:mod:`grasp.onnx_contract`).
+    """
 
-        so = ort.SessionOptions()
-        if threads:
-            so.intra_op_num_threads = threads
-        self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    def __init__(self, path: str, threads: int = 0, placement: Placement = CPU, max_batch: int = EVAL_BATCH) -> None:
+        self.placement = placement
+        self.session = open_session(path, placement, threads, max_batch)
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
         self.input_size = int(self.metadata.get("input_size", self.session.get_inputs()[0].shape[-1]))
 
     def __call__(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = np.ascontiguousarray(np.asarray(images).transpose(0, 3, 1, 2), dtype=np.float32)
-        rects, scores = self.session.run(["rects", "scores"], {"image": x})
+        rects, scores = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
         return rects, scores
 
 

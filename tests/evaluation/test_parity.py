@@ -1,0 +1,107 @@
+"""grasp.evaluation.parity on real Cornell crops through real onnxruntime sessions: fp16 vs fp32 parity."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from grasp.evaluation.parity import (
+    CPU_FP16,
+    FP16_TOLERANCE,
+    compare_outputs,
+    main,
+    parity,
+    top1_agreement,
+    validation_images,
+)
+from grasp.onnx_contract import CPU, INPUT_NAME, OUTPUT_NAMES, open_session
+
+MODEL = Path(__file__).resolve().parents[2] / "models" / "multigrasp.onnx"
+N_IMAGES = 24
+
+pytestmark = pytest.mark.requires_cornell
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory) -> Path:
+    if MODEL.exists():
+        return MODEL
+    from service.standin import write_standin_models
+
+    out = tmp_path_factory.mktemp("standin")
+    write_standin_models(out)
+    return out / "multigrasp.onnx"
+
+
+@pytest.fixture(scope="module")
+def val(cornell_root) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    return validation_images(cornell_root, limit=N_IMAGES)
+
+
+@pytest.fixture(scope="module")
+def fp32_outputs(model_path, val) -> tuple[np.ndarray, np.ndarray]:
+    sess = open_session(model_path, CPU)
+    x = np.stack(val[0]).transpose(0, 3, 1, 2).astype(np.float32)
+    rects, scores = sess.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
+    return rects, scores
+
+
+def test_the_validation_split_is_real_images_with_ground_truth(val):
+    images, gts = val
+    assert len(images) == len(gts) == N_IMAGES
+    assert images[0].shape == (224, 224, 3) and images[0].dtype == np.uint8 and images[0].std() > 10
+    assert all(g.ndim == 2 and g.shape[1] == 5 and len(g) for g in gts)
+
+
+def test_fp32_against_itself_is_exact(model_path, val):
+    report = parity(model_path, *val, test=CPU, reference=CPU, batch=8)
+    assert report["passed"] and report["top1_agreement"] == 1.0
+    assert report["outputs"]["max_score_diff"] == 0.0 and report["outputs"]["max_rect_px_diff"] == 0.0
+    assert report["accuracy"]["top1_delta_points"] == 0.0
+
+
+def test_fp16_on_the_cpu_is_within_the_stated_tolerance(model_path, val):
+    report = parity(model_path, *val, test=CPU_FP16, batch=8)
+    assert report["test"]["precision"] == "fp16" and report["reference"]["precision"] == "fp32"
+    out = report["outputs"]
+    assert 0 < out["max_score_diff"] <= FP16_TOLERANCE.scores  # really a different graph, and close
+    assert out["anchors_compared"] > 0 and all(out["within"].values())
+    acc = report["accuracy"]
+    assert abs(acc["top1_delta_points"]) <= FP16_TOLERANCE.accuracy_points and 0 < acc["reference"]["top1"] <= 1
+    assert report["passed"]
+
+
+def test_outputs_outside_the_tolerance_are_caught(fp32_outputs):
+    rects, scores = fp32_outputs
+    same = compare_outputs((rects, scores), (rects.copy(), scores.copy()))
+    assert all(same["within"].values()) and same["max_score_diff"] == 0.0
+    shifted = rects.copy()
+    shifted[..., 0] += 3 * FP16_TOLERANCE.rect_px
+    off = compare_outputs((rects, scores), (shifted, scores + 2 * FP16_TOLERANCE.scores))
+    assert off["within"] == {"scores": False, "rect_px": False, "theta_rad": True}
+    assert off["max_rect_px_diff"] == pytest.approx(3 * FP16_TOLERANCE.rect_px, abs=1e-3)
+    turned = rects.copy()
+    turned[..., 4] += np.pi  # the same grasp: angles are modulo pi
+    assert compare_outputs((rects, scores), (turned, scores))["within"]["theta_rad"]
+    turned[..., 4] += 0.2
+    assert not compare_outputs((rects, scores), (turned, scores))["within"]["theta_rad"]
+    with pytest.raises(ValueError, match="shape"):
+        compare_outputs((rects, scores), (rects[:1], scores[:1]))
+
+
+def test_top1_agreement_uses_the_rectangle_metric(fp32_outputs):
+    rects, _ = fp32_outputs
+    tops = [r[:1] for r in rects]
+    assert top1_agreement(tops, tops) == 1.0
+    moved = [t + np.array([[60.0, 0, 0, 0, 0]]) for t in tops]  # far beyond IoU 0.25
+    assert top1_agreement(tops, moved) == 0.0
+    half = moved[: len(tops) // 2] + tops[len(tops) // 2:]
+    assert top1_agreement(tops, half) == pytest.approx(0.5, abs=1 / len(tops))
+
+
+def test_the_command_line_writes_the_report_and_exits_by_the_verdict(model_path, cornell_root, tmp_path, capsys):
+    out = tmp_path / "parity.json"
+    rc = main([str(model_path), "--data", str(cornell_root), "--limit", "8", "--batch", "4", "--out", str(out)])
+    assert rc == 0 and '"passed": true' in out.read_text() and "top1_agreement" in capsys.readouterr().out
