@@ -217,7 +217,7 @@ def _server_total_s(res: grasp_pb2.GraspResult) -> float:
     return res.timing.total_ms / MS
 
 
-async def _stream_open(stub: grasp_pb2_grpc.GraspDetectorStub, req: Request, frames: list[bytes], stream: int,
+async def stream_open(stub: grasp_pb2_grpc.GraspDetectorStub, req: Request, frames: list[bytes], stream: int,
                        offsets: np.ndarray, start: float, rec: Recorder, totals: StreamTotals) -> None:
     call = stub.DetectStream(timeout=float(offsets[-1]) + DRAIN_TIMEOUT_S if len(offsets) else None)
     pending: dict[int, tuple[float, float]] = {}  # frame_id -> (intended, sent)
@@ -266,7 +266,7 @@ async def grpc_open(target: str, req: Request, frames: list[bytes], rate: float,
         rec, totals = Recorder(start + warmup), StreamTotals()
         per_stream = rate / streams
         await asyncio.gather(*(
-            _stream_open(stub, req, frames, s, arrival_offsets(per_stream, warmup + duration, poisson, seed=s)
+            stream_open(stub, req, frames, s, arrival_offsets(per_stream, warmup + duration, poisson, seed=s)
                          + s / rate, start, rec, totals)
             for s in range(streams)))
     return rec, {"streams": streams, "frames": totals.as_dict()}

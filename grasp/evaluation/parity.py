@@ -6,8 +6,9 @@ Cornell crops (``../shared/data/cornell-crops``):
 * raw outputs: max |score difference| over every anchor of every image ≤ ``scores``; the
   rectangles of anchors that matter (fp32 score ≥ ``rect_min_score``) within ``rect_px``
   (cx, cy, w, h) and ``theta_rad``;
-* decisions: the fp16 top-1 grasp is correct against the fp32 top-1 by the rectangle
-  metric on at least ``top1_agreement`` of the images;
+* decisions: on at least ``top1_agreement`` of the images the fp16 top-1 grasp is correct
+  against the fp32 top-1 by the rectangle metric, or is a near-tie that fp32 itself scores
+  within ``scores`` of its own top-1 (near-ties flip at any precision);
 * accuracy: rectangle-metric top-1 of fp16 within ``accuracy_points`` percentage points of
   fp32's (the issue's 0.5 points), both reported.
 
@@ -49,7 +50,7 @@ class Tolerance:
     rect_px: float = 2.0
     theta_rad: float = 0.05
     rect_min_score: float = 0.1
-    top1_agreement: float = 0.95  # near-ties flip the top-1 even at fp32 noise (CPU fp16: 0.99)
+    top1_agreement: float = 0.98
     accuracy_points: float = 0.5
 
 
@@ -75,13 +76,23 @@ def compare_outputs(reference: tuple[np.ndarray, np.ndarray], test: tuple[np.nda
                        "theta_rad": theta_diff <= tolerance.theta_rad}}
 
 
-def top1_agreement(reference: Sequence[np.ndarray], test: Sequence[np.ndarray]) -> float:
-    """Fraction of images whose test top-1 rectangle is correct against the reference top-1 (rectangle metric)."""
-    if len(reference) != len(test) or not reference:
-        raise ValueError(f"need the same, non-zero number of images: {len(reference)} vs {len(test)}")
-    agree = [bool(correct(t[:1], r[:1]).any()) if len(r) and len(t) else len(r) == len(t)
-             for r, t in zip(reference, test, strict=True)]
-    return float(np.mean(agree))
+def top1_agreement(reference: tuple[np.ndarray, np.ndarray], test: tuple[np.ndarray, np.ndarray],
+                   tie_scores: float = FP16_TOLERANCE.scores) -> float:
+    """Fraction of images where the test's top-1 grasp agrees with the reference's: correct against it by the
+    rectangle metric, or a near-tie: the reference puts that anchor's grasp in the same place (rectangle
+    metric) and scores it within ``tie_scores`` of its own best.
+
+    Top-1 is the highest-scoring anchor (what ranking with NMS puts first); outputs as in :func:`compare_outputs`.
+    """
+    (r_ref, s_ref), (r_test, s_test) = reference, test
+    if r_ref.shape != r_test.shape or not len(r_ref):
+        raise ValueError(f"need outputs of the same, non-zero number of images: {r_ref.shape} vs {r_test.shape}")
+    a_ref, a_test = s_ref.argmax(axis=1), s_test.argmax(axis=1)
+    rows = np.arange(len(s_ref))
+    tie = s_ref[rows, a_test] >= s_ref[rows, a_ref] - tie_scores
+    same = np.array([bool(correct(r_test[i, a_test[i]], r_ref[i, a_ref[i]]).any()) for i in rows])
+    proposed = np.array([bool(correct(r_test[i, a_test[i]], r_ref[i, a_test[i]]).any()) for i in rows])
+    return float(np.mean(same | (tie & proposed)))
 
 
 def validation_images(data: Path = CORNELL, limit: int = 0, split: str = "object", val_fraction: float = 0.2,
@@ -120,14 +131,14 @@ def parity(model: str | Path, images: Sequence[np.ndarray], gts: Sequence[np.nda
     r_ref, s_ref, t_ref = _run(ref_p, images, batch)
     r_test, s_test, t_test = _run(test_p, images, batch)
     raw = compare_outputs((r_ref, s_ref), (r_test, s_test), tolerance)
-    ranked_ref, ranked_test = _ranked(r_ref, s_ref), _ranked(r_test, s_test)
-    agreement = top1_agreement(ranked_ref, ranked_test)
+    agreement = top1_agreement((r_ref, s_ref), (r_test, s_test), tolerance.scores)
     report = {"model": str(model), "images": len(images), "batch": batch,
               "reference": {**reference.describe(), "images_per_s": round(len(images) / t_ref, 1)},
               "test": {**test.describe(), "images_per_s": round(len(images) / t_test, 1)},
               "tolerance": asdict(tolerance), "outputs": raw, "top1_agreement": agreement}
     within = [*raw["within"].values(), agreement >= tolerance.top1_agreement]
     if gts is not None:
+        ranked_ref, ranked_test = _ranked(r_ref, s_ref), _ranked(r_test, s_test)
         acc_ref, acc_test = topk_accuracy(ranked_ref, gts), topk_accuracy(ranked_test, gts)
         delta = (acc_test["top1"] - acc_ref["top1"]) * PERCENT
         report["accuracy"] = {"reference": acc_ref, "test": acc_test, "top1_delta_points": round(delta, 3)}

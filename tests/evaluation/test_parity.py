@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from grasp.evaluation.metrics import correct
 from grasp.evaluation.parity import (
     CPU_FP16,
     FP16_TOLERANCE,
@@ -91,14 +92,25 @@ def test_outputs_outside_the_tolerance_are_caught(fp32_outputs):
         compare_outputs((rects, scores), (rects[:1], scores[:1]))
 
 
-def test_top1_agreement_uses_the_rectangle_metric(fp32_outputs):
-    rects, _ = fp32_outputs
-    tops = [r[:1] for r in rects]
-    assert top1_agreement(tops, tops) == 1.0
-    moved = [t + np.array([[60.0, 0, 0, 0, 0]]) for t in tops]  # far beyond IoU 0.25
-    assert top1_agreement(tops, moved) == 0.0
-    half = moved[: len(tops) // 2] + tops[len(tops) // 2:]
-    assert top1_agreement(tops, half) == pytest.approx(0.5, abs=1 / len(tops))
+def test_top1_agreement_uses_the_rectangle_metric_and_forgives_near_ties(fp32_outputs):
+    rects, scores = fp32_outputs
+    assert top1_agreement((rects, scores), (rects, scores)) == 1.0
+    moved = rects.copy()
+    moved[..., 0] += 60.0  # far beyond IoU 0.25
+    assert top1_agreement((rects, scores), (moved, scores)) == 0.0
+    half = rects.copy()
+    half[: len(rects) // 2, :, 0] += 60.0
+    assert top1_agreement((rects, scores), (half, scores)) == pytest.approx(0.5, abs=1 / len(rects))
+    # the test run picks the runner-up anchor: agreement only where fp32 itself nearly tied the two
+    order = np.argsort(-scores, axis=1)
+    rows = np.arange(len(scores))
+    swapped = scores.copy()
+    swapped[rows, order[:, 1]] = scores[rows, order[:, 0]] + 1e-3
+    gap = scores[rows, order[:, 0]] - scores[rows, order[:, 1]]
+    same_place = np.array([bool(correct(rects[i, order[i, 1]], rects[i, order[i, 0]]).any()) for i in rows])
+    want = np.mean((gap <= FP16_TOLERANCE.scores) | same_place)
+    assert top1_agreement((rects, scores), (rects, swapped)) == pytest.approx(want)
+    assert top1_agreement((rects, scores), (rects, swapped), tie_scores=1.0) == 1.0
 
 
 def test_the_command_line_writes_the_report_and_exits_by_the_verdict(model_path, cornell_root, tmp_path, capsys):
