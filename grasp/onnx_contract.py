@@ -165,8 +165,14 @@ def open_session(path: str | Path, placement: Placement = CPU, intra_op_threads:
         meta = ort.InferenceSession(str(path), providers=[PROVIDERS["cpu"]]).get_modelmeta().custom_metadata_map
         input_size = int(meta.get("input_size", 0)) or None
     model: str | bytes = to_fp16(path) if placement.converts_to_fp16 else str(path)
-    sess = ort.InferenceSession(model, session_options(intra_op_threads, spinning),
-                                providers=placement.providers(max_batch, input_size))
+    try:
+        sess = ort.InferenceSession(model, session_options(intra_op_threads, spinning),
+                                    providers=placement.providers(max_batch, input_size))
+    except RuntimeError as e:  # onnxruntime's errors; on a GPU typically the driver or a library
+        if placement.provider == "cpu":
+            raise
+        raise ProviderError(f"onnxruntime could not build a session of {path} on {placement.ort_provider} "
+                            f"({placement.device}): {e}") from e
     got = sess.get_providers()
     if not got or got[0] != placement.ort_provider:
         raise ProviderError(f"onnxruntime built the session of {path} on {got}, not {placement.ort_provider} "

@@ -11,8 +11,14 @@ On one host, in one run, it measures and writes a JSON report and a PNG plot bes
    a. 1, 8 and 32 concurrent gRPC ``DetectStream`` streams at 40 FPS each, open loop: per-frame
       latency from its intended send time (p50/p99 pooled and the worst stream's p99), drops;
    b. gRPC and HTTP closed loop at ``--concurrency`` clients: throughput and latency;
+   c. the same closed loops over ``--replicas`` service processes sharing the GPU, the clients
+      spread over them: one Python process holds the GIL for its HTTP/gRPC handling, decoding
+      glue and ranking, so host-side work scales across cores with processes;
    and for every phase where the server's time went (its ``grasp_stage_duration_seconds``:
    decode, queue, inference, postprocess; mean batch size).
+
+``--provider auto`` (the default) takes TensorRT when onnxruntime can build a session on it (its
+libraries are installed), else CUDA, and says which in the report.
 
 Load comes from ``--client-procs`` processes (one Python process cannot offer thousands of requests per
 second); HTTP goes through ``rawhttp``.  Each phase is skipped, and says so, when it would end past
@@ -49,7 +55,15 @@ from load import OK, Recorder, Request, StreamTotals, arrival_offsets, grpc_clos
 from prometheus_client.parser import text_string_to_metric_families
 
 from grasp.evaluation.parity import parity, validation_images
-from grasp.onnx_contract import INPUT_NAME, BoundRunner, Placement, available_providers, open_session
+from grasp.onnx_contract import (
+    INPUT_NAME,
+    PROVIDERS,
+    BoundRunner,
+    Placement,
+    ProviderError,
+    available_providers,
+    open_session,
+)
 from grasp_rpc.v1 import grasp_pb2_grpc
 
 MS = 1000.0
@@ -82,6 +96,7 @@ class Plan:
     seconds: float
     warmup: float
     client_procs: int
+    replicas: int
     sides: dict[str, dict[str, str]]  # service side -> GRASP_* environment
     budget_s: float
     quick: bool
@@ -98,17 +113,29 @@ def gpu_env(provider: str, precision: str, device_id: int, trt_cache: Path, quic
     return env
 
 
-def make_plan(a: argparse.Namespace, trt_cache: Path) -> Plan:
+def pick_provider(wanted: str, model: Path, device_id: int, trt_cache: Path) -> tuple[str, str]:
+    """``auto``: TensorRT when a session can be built on it, else CUDA; the choice and why."""
+    if wanted != "auto":
+        return wanted, "asked for"
+    try:
+        open_session(model, Placement("tensorrt", device_id, "fp32", trt_cache), input_size=224)
+        return "tensorrt", "auto: a TensorRT session could be built"
+    except (ProviderError, RuntimeError) as e:  # onnxruntime's own errors are RuntimeErrors
+        return "cuda", f"auto: TensorRT unusable ({e})"
+
+
+def make_plan(a: argparse.Namespace, provider: str, trt_cache: Path) -> Plan:
     if a.quick:
-        provider, precision = "cpu", a.precision
+        precision = a.precision
         net = [("cpu", "fp32"), ("cpu", "fp16")]
         batches, net_s, parity_limit = [1, 8], 0.5, 16
-        streams, conc, seconds, warmup, procs = [1, 2], [4], 2.0, 0.5, 1
+        streams, conc, seconds, warmup, procs, replicas = [1, 2], [4], 2.0, 0.5, 1, 1
     else:
-        provider, precision = a.provider, a.precision
+        precision = a.precision
         net = [(provider, precision), ("cuda", "fp32"), ("cpu", "fp32")]
         batches, net_s, parity_limit = a.batches, a.net_seconds, a.parity_limit
         streams, conc, seconds, warmup, procs = a.streams, a.concurrency, a.seconds, a.warmup, a.client_procs
+        replicas = a.replicas
     net = list(dict.fromkeys(net))
     cpu_side = {"GRASP_PROVIDER": "cpu", "GRASP_WARMUP_RUNS": "1" if a.quick else "2"}
     sides = {"gpu" if not a.quick else "batching-mode-on-cpu": gpu_env(provider, precision, a.device_id, trt_cache,
@@ -116,7 +143,7 @@ def make_plan(a: argparse.Namespace, trt_cache: Path) -> Plan:
     if not a.skip_cpu_service:
         sides["cpu"] = cpu_side
     return Plan(provider, precision, a.device_id, net, batches, net_s, parity_limit, streams, a.fps, conc, seconds,
-                warmup, procs, sides, a.budget_s, a.quick)
+                warmup, procs, replicas, sides, a.budget_s, a.quick)
 
 
 class Clock:
@@ -264,20 +291,33 @@ def stage_breakdown(before: dict, after: dict) -> dict[str, float | None]:
     return out
 
 
+def _cpu_seconds(servers: list[Server]) -> float:
+    return sum(cpu_seconds(sv.proc.pid) for sv in servers)
+
+
+def _stage_totals(servers: list[Server]) -> dict[str, tuple[float, float]]:
+    out: dict[str, tuple[float, float]] = {}
+    for sv in servers:
+        for k, (a, b) in stage_totals(sv.url).items():
+            s0, c0 = out.get(k, (0.0, 0.0))
+            out[k] = (s0 + a, c0 + b)
+    return out
+
+
 @dataclass
 class Side:
-    """One running service and what was measured on it."""
+    """Running service processes (one, or replicas on the same host) and what was measured on them."""
 
     name: str
-    server: Server
+    servers: list[Server]
     results: dict = field(default_factory=dict)
 
     def phase(self, label: str, fn, *args) -> dict:
-        before, cpu0 = stage_totals(self.server.url), cpu_seconds(self.server.proc.pid)
+        before, cpu0 = _stage_totals(self.servers), _cpu_seconds(self.servers)
         result = fn(*args)
         answered = result.get("answered") or 0
-        result["server_cpu"] = cpu_cost(cpu_seconds(self.server.proc.pid) - cpu0, answered)
-        result["server_stages"] = stage_breakdown(before, stage_totals(self.server.url))
+        result["server_cpu"] = cpu_cost(_cpu_seconds(self.servers) - cpu0, answered)
+        result["server_stages"] = stage_breakdown(before, _stage_totals(self.servers))
         self.results[label] = result
         time.sleep(PAUSE_S)
         return result
@@ -307,8 +347,11 @@ def streams_phase(target: str, frames: list[bytes], n: int, plan: Plan) -> dict:
     return out
 
 
-def closed_phase(protocol: str, where: str, frames: list[bytes], concurrency: int, plan: Plan) -> dict:
-    jobs = [(protocol, where, frames, k, plan.warmup, plan.seconds) for k in _spread(concurrency, plan.client_procs)]
+def closed_phase(protocol: str, where: list[str], frames: list[bytes], concurrency: int, plan: Plan) -> dict:
+    """Closed loop over the client processes, process ``j`` on target ``j mod len(where)``."""
+    procs = max(plan.client_procs, len(where))
+    jobs = [(protocol, where[j % len(where)], frames, k, plan.warmup, plan.seconds)
+            for j, k in enumerate(_spread(concurrency, procs))]
     with _pool(len(jobs)) as pool:
         recs = pool.map(_closed_worker, jobs)
     lat = [t for r in recs for t in r.latencies]
@@ -316,36 +359,43 @@ def closed_phase(protocol: str, where: str, frames: list[bytes], concurrency: in
     for r in recs:
         for k, v in r.outcomes.items():
             outcomes[k] = outcomes.get(k, 0) + v
-    out = {"protocol": protocol, "concurrency": concurrency, "client_procs": len(jobs), "seconds": plan.seconds,
+    out = {"protocol": protocol, "concurrency": concurrency, "client_procs": len(jobs), "replicas": len(where),
+           "seconds": plan.seconds,
            "throughput_per_s": round(sum(r.answered_per_s(plan.seconds) for r in recs), 1),
            "answered": outcomes.get(OK, 0), "outcomes": outcomes, "latency": percentiles(lat)}
-    print(f"    {protocol} closed c={concurrency:>3}: {out['throughput_per_s']:>8.1f} img/s, p50 "
+    print(f"    {protocol} closed c={concurrency:>3} x{len(where)}: {out['throughput_per_s']:>8.1f} img/s, p50 "
           f"{out['latency'].get('p50_ms')} p99 {out['latency'].get('p99_ms')} ms, outcomes {outcomes}", flush=True)
     return out
 
 
 def service_side(name: str, env: dict[str, str], models_dir: Path, frames: list[bytes], plan: Plan,
-                 clock: Clock) -> dict:
+                 clock: Clock, replicas: int = 1) -> dict:
+    """One service (or ``replicas`` of it): the stream runs (a single service only), then the closed loops."""
     phase_s = plan.warmup + plan.seconds + 2 * PAUSE_S + 2
     if not clock.allows(f"{name} service start", SERVER_START_ESTIMATE_S):
         return {"skipped": "time budget"}
     t0 = time.monotonic()
-    server = Server(models_dir, {**env, "GRASP_DEFAULT_MODEL": MODEL})
-    side = Side(name, server)
+    servers: list[Server] = []
     try:
-        meta = httpx.get(f"{server.url}/v2/models/{MODEL}", timeout=30).json()
-        info = {"env": env, "start_s": round(time.monotonic() - t0, 1), "execution": meta.get("execution"),
-                "model_version": meta["versions"][0]}
-        print(f"  [{name}] service up in {info['start_s']} s: {info['execution']}", flush=True)
-        for n in plan.stream_counts:
-            if clock.allows(f"{name} {n} streams", phase_s):
-                side.phase(f"grpc_streams_{n}", streams_phase, server.grpc_target, frames, n, plan)
-        for protocol, where in (("grpc", server.grpc_target), ("http", server.url)):
+        for _ in range(replicas):  # one after the other: the first fills the TensorRT engine cache
+            servers.append(Server(models_dir, {**env, "GRASP_DEFAULT_MODEL": MODEL}))
+        side = Side(name, servers)
+        meta = httpx.get(f"{servers[0].url}/v2/models/{MODEL}", timeout=30).json()
+        info = {"env": env, "replicas": replicas, "start_s": round(time.monotonic() - t0, 1),
+                "execution": meta.get("execution"), "model_version": meta["versions"][0]}
+        print(f"  [{name}] {replicas} service process(es) up in {info['start_s']} s: {info['execution']}", flush=True)
+        if replicas == 1:
+            for n in plan.stream_counts:
+                if clock.allows(f"{name} {n} streams", phase_s):
+                    side.phase(f"grpc_streams_{n}", streams_phase, servers[0].grpc_target, frames, n, plan)
+        for protocol in ("grpc", "http"):
+            where = [sv.grpc_target if protocol == "grpc" else sv.url for sv in servers]
             for c in plan.concurrency:
                 if clock.allows(f"{name} {protocol} closed c={c}", phase_s):
                     side.phase(f"{protocol}_closed_{c}", closed_phase, protocol, where, frames, c, plan)
     finally:
-        server.stop()
+        for sv in servers:
+            sv.stop()
     return {**info, "phases": side.results}
 
 
@@ -363,9 +413,10 @@ def gpu_name() -> str | None:
 
 def targets(report: dict) -> dict:
     """The issue's targets against what the GPU side measured (None where it was not measured)."""
-    gpu = report["service"].get("gpu", {}).get("phases", {})
-    grpc_best = max((p["throughput_per_s"] for k, p in gpu.items() if k.startswith("grpc_closed")), default=None)
-    s32 = gpu.get("grpc_streams_32", {}).get("worst_stream_p99_ms")
+    gpu_sides = [s.get("phases", {}) for name, s in report["service"].items() if name.startswith("gpu")]
+    grpc_best = max((p["throughput_per_s"] for ph in gpu_sides for k, p in ph.items() if k.startswith("grpc_closed")),
+                    default=None)
+    s32 = report["service"].get("gpu", {}).get("phases", {}).get("grpc_streams_32", {}).get("worst_stream_p99_ms")
     acc = report.get("parity", {}).get("accuracy", {})
     delta = acc.get("top1_delta_points")
     return {"grpc_img_per_s": grpc_best, "grpc_img_per_s_target": TARGET_GRPC_IMG_S,
@@ -440,19 +491,19 @@ def run(a: argparse.Namespace) -> dict:
     model = models_dir / MODEL_FILE
     with tempfile.TemporaryDirectory(prefix="grasp-trt-") as tmp:
         trt_cache = Path(tmp)
-        plan = make_plan(a, trt_cache)
-        clock = Clock(plan.budget_s)
+        clock = Clock(a.budget_s)
         have = available_providers()
-        wanted = {p for p, _ in plan.net_placements} | {plan.provider}
-        missing = sorted(p for p in wanted if Placement(p).ort_provider not in have)
-        if missing:
-            raise SystemExit(f"bench_gpu: providers {missing} are not in this onnxruntime build ({have}); install "
+        if not a.quick and PROVIDERS["cuda"] not in have:
+            raise SystemExit(f"bench_gpu: CUDAExecutionProvider is not in this onnxruntime build ({have}); install "
                              "onnxruntime-gpu (the gpu extra) on a GPU host, or run --quick on the CPU")
+        provider, why = ("cpu", "quick check") if a.quick else pick_provider(a.provider, model, a.device_id, trt_cache)
+        plan = make_plan(a, provider, trt_cache)
+        print(f"provider {provider} ({why}), precision {plan.precision}", flush=True)
         import onnxruntime
 
         report: dict = {"machine": {**machine(), "gpu": gpu_name(), "onnxruntime": onnxruntime.__version__,
                                     "onnxruntime_providers": have},
-                        "plan": {k: v for k, v in vars(plan).items() if k != "sides"},
+                        "plan": {**{k: v for k, v in vars(plan).items() if k != "sides"}, "provider_choice": why},
                         "frames": {}, "network": [], "service": {}}
         size = 224
         print(f"network throughput vs batch size {plan.batches} ...", flush=True)
@@ -482,6 +533,10 @@ def run(a: argparse.Namespace) -> dict:
         for name, env in plan.sides.items():
             print(f"service [{name}] ...", flush=True)
             report["service"][name] = service_side(name, env, models_dir, frames, plan, clock)
+            if name == "gpu" and plan.replicas > 1:
+                print(f"service [gpu x{plan.replicas} replicas] ...", flush=True)
+                report["service"][f"gpu-x{plan.replicas}"] = service_side(f"gpu-x{plan.replicas}", env, models_dir,
+                                                                         frames, plan, clock, plan.replicas)
         report["targets"] = targets(report)
         report["skipped"] = clock.skipped
         report["total_s"] = round(clock.elapsed, 1)
@@ -495,7 +550,8 @@ def _ints(s: str) -> list[int]:
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="a check on the CPU in about a minute (no GPU figure)")
-    p.add_argument("--provider", choices=["cuda", "tensorrt"], default="tensorrt", help="the GPU side's provider")
+    p.add_argument("--provider", choices=["auto", "cuda", "tensorrt"], default="auto",
+                   help="the GPU side's provider (auto: TensorRT when usable, else CUDA)")
     p.add_argument("--precision", choices=["fp32", "fp16"], default="fp16")
     p.add_argument("--device-id", type=int, default=0)
     p.add_argument("--models", type=Path, default=REPO / "models")
@@ -508,6 +564,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--seconds", type=float, default=8.0, help="measured seconds per service phase")
     p.add_argument("--warmup", type=float, default=2.0, help="seconds per service phase sent but not counted")
     p.add_argument("--client-procs", type=int, default=max(1, min(8, (os.cpu_count() or 2) // 2)))
+    p.add_argument("--replicas", type=int, default=4, help="GPU service processes for the replicated closed loops "
+                   "(1: none)")
     p.add_argument("--skip-cpu-service", action="store_true", help="leave out the CPU service beside the GPU one")
     p.add_argument("--budget-s", type=float, default=540.0, help="skip phases that would end later than this")
     p.add_argument("--out", type=Path, default=REPO / "runs" / "bench" / "gpu.json",
