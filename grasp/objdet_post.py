@@ -282,13 +282,10 @@ class OnnxObjectDetector:
     """An ONNX detector of either layout on onnxruntime's CPU provider: ``detect(rgb)`` -> frame-pixel boxes."""
 
     def __init__(self, path: str | Path, threads: int = 1) -> None:
-        import onnxruntime as ort
+        from grasp.onnx_contract import open_session
 
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
         self.path = Path(path)
-        self.session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+        self.session = open_session(path, intra_op_threads=threads, spinning=True)
         inp = self.session.get_inputs()[0]
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
         self.output_names = [o.name for o in self.session.get_outputs()]

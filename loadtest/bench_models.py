@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+from grasp.onnx_contract import open_session
+
 REPO = Path(__file__).resolve().parents[1]
 BATCH = 8
 GRASP_MODELS = ("multigrasp", "singlegrasp")
@@ -31,11 +33,8 @@ REPEATS = 3
 
 
 def _session(path: Path, threads: int) -> ort.InferenceSession:
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    """The service's session options (grasp.onnx_contract.open_session: spinning off) on the CPU."""
+    return open_session(path, intra_op_threads=threads)
 
 
 def _throughput(sessions: list[ort.InferenceSession], batch: int, size: int, seconds: float) -> float:

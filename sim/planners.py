@@ -27,6 +27,7 @@ import numpy as np
 
 from grasp.framing import frame_to_input
 from grasp.geometry import wrap_angle
+from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES, open_session
 from grasp.postprocess import rank_grasps
 from sim.camera import frame_scale
 from sim.labels import LABEL_JAW_PX, LABEL_PAD_PX, MIN_OBJECT_PIXELS, MIN_WIDTH_PX, random_candidates
@@ -58,12 +59,7 @@ class OnnxModel:
     def __init__(
         self, path: str | Path, top_k: int = DEFAULT_TOP_K, min_score: float = 0.0, threads: int = 1
     ) -> None:
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+        self.session = open_session(path, intra_op_threads=threads, spinning=True)
         meta = self.session.get_modelmeta().custom_metadata_map
         shape = self.session.get_inputs()[0].shape
         self.input_size = int(meta.get("input_size") or shape[-1])
@@ -76,7 +72,7 @@ class OnnxModel:
         """Ranked grasps (frame pixels) for an RGB frame (H, W, 3) uint8 rendered by the sim camera."""
         net, framing = frame_to_input(rgb, self.input_size, scale=frame_scale(self.object_scale))
         x = np.ascontiguousarray(net.transpose(2, 0, 1)[None].astype(np.float32))
-        rects, scores = self.session.run(["rects", "scores"], {"image": x})
+        rects, scores = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
         ranked = rank_grasps(rects[0], scores[0], top_k=self.top_k, min_score=self.min_score)
         return Ranked(framing.to_frame(ranked.rects), ranked.scores)
 
