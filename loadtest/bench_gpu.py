@@ -74,7 +74,7 @@ WARMUP_RUNS = 3
 STAGES = ("decode", "queue", "inference", "postprocess")
 TARGET_GRPC_IMG_S = 2000.0  # issue 16, on one H100
 TARGET_STREAM_P99_MS = 15.0  # for each of 32 concurrent 40 FPS streams
-SERVER_START_ESTIMATE_S = 60.0
+SERVER_START_ESTIMATE_S = 30.0  # per service process
 PAUSE_S = 0.5
 PLOT_DPI = 110
 
@@ -113,12 +113,16 @@ def gpu_env(provider: str, precision: str, device_id: int, trt_cache: Path, quic
     return env
 
 
-def pick_provider(wanted: str, model: Path, device_id: int, trt_cache: Path) -> tuple[str, str]:
-    """``auto``: TensorRT when a session can be built on it, else CUDA; the choice and why."""
+def pick_provider(wanted: str, model: Path, device_id: int, precision: str, trt_cache: Path,
+                  max_batch: int) -> tuple[str, str]:
+    """``auto``: TensorRT when onnxruntime can build a session on it, else CUDA; the choice and why.
+
+    The probe builds the engine the network phase then loads from ``trt_cache`` (same profile)."""
     if wanted != "auto":
         return wanted, "asked for"
     try:
-        open_session(model, Placement("tensorrt", device_id, "fp32", trt_cache), input_size=224)
+        open_session(model, Placement("tensorrt", device_id, precision, trt_cache), max_batch=max_batch,
+                     input_size=224)
         return "tensorrt", "auto: a TensorRT session could be built"
     except (ProviderError, RuntimeError) as e:  # onnxruntime's own errors are RuntimeErrors
         return "cuda", f"auto: TensorRT unusable ({e})"
@@ -372,7 +376,7 @@ def service_side(name: str, env: dict[str, str], models_dir: Path, frames: list[
                  clock: Clock, replicas: int = 1) -> dict:
     """One service (or ``replicas`` of it): the stream runs (a single service only), then the closed loops."""
     phase_s = plan.warmup + plan.seconds + 2 * PAUSE_S + 2
-    if not clock.allows(f"{name} service start", SERVER_START_ESTIMATE_S):
+    if not clock.allows(f"{name} service start", SERVER_START_ESTIMATE_S * replicas):
         return {"skipped": "time budget"}
     t0 = time.monotonic()
     servers: list[Server] = []
@@ -496,7 +500,8 @@ def run(a: argparse.Namespace) -> dict:
         if not a.quick and PROVIDERS["cuda"] not in have:
             raise SystemExit(f"bench_gpu: CUDAExecutionProvider is not in this onnxruntime build ({have}); install "
                              "onnxruntime-gpu (the gpu extra) on a GPU host, or run --quick on the CPU")
-        provider, why = ("cpu", "quick check") if a.quick else pick_provider(a.provider, model, a.device_id, trt_cache)
+        provider, why = ("cpu", "quick check") if a.quick else pick_provider(
+            a.provider, model, a.device_id, a.precision, trt_cache, max(a.batches))
         plan = make_plan(a, provider, trt_cache)
         print(f"provider {provider} ({why}), precision {plan.precision}", flush=True)
         import onnxruntime
@@ -555,19 +560,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--precision", choices=["fp32", "fp16"], default="fp16")
     p.add_argument("--device-id", type=int, default=0)
     p.add_argument("--models", type=Path, default=REPO / "models")
-    p.add_argument("--batches", type=_ints, default=[1, 2, 4, 8, 16, 32, 64, 128])
-    p.add_argument("--net-seconds", type=float, default=1.5, help="per batch size and placement")
+    p.add_argument("--batches", type=_ints, default=[1, 4, 16, 32, 64, 128])
+    p.add_argument("--net-seconds", type=float, default=1.0, help="per batch size and placement")
     p.add_argument("--parity-limit", type=int, default=0, help="validation images for fp16 parity (0: all)")
     p.add_argument("--streams", type=_ints, default=[1, 8, 32], help="concurrent 40 FPS gRPC streams")
     p.add_argument("--fps", type=float, default=40.0)
     p.add_argument("--concurrency", type=_ints, default=[32, 128], help="closed-loop clients, gRPC and HTTP")
-    p.add_argument("--seconds", type=float, default=8.0, help="measured seconds per service phase")
-    p.add_argument("--warmup", type=float, default=2.0, help="seconds per service phase sent but not counted")
+    p.add_argument("--seconds", type=float, default=6.0, help="measured seconds per service phase")
+    p.add_argument("--warmup", type=float, default=1.5, help="seconds per service phase sent but not counted")
     p.add_argument("--client-procs", type=int, default=max(1, min(8, (os.cpu_count() or 2) // 2)))
     p.add_argument("--replicas", type=int, default=4, help="GPU service processes for the replicated closed loops "
                    "(1: none)")
     p.add_argument("--skip-cpu-service", action="store_true", help="leave out the CPU service beside the GPU one")
-    p.add_argument("--budget-s", type=float, default=540.0, help="skip phases that would end later than this")
+    p.add_argument("--budget-s", type=float, default=480.0, help="skip phases that would end later than this")
     p.add_argument("--out", type=Path, default=REPO / "runs" / "bench" / "gpu.json",
                    help="JSON report; the plot goes beside it (.png)")
     return p.parse_args(argv)
