@@ -85,8 +85,10 @@ class Placement:
         """provider / device / precision, as logged, shown in ``/v2/models/{name}`` and in ``grasp_model_info``."""
         return {"provider": self.provider, "device": self.device, "precision": self.precision}
 
-    def providers(self, max_batch: int = 1, input_size: int | None = None) -> list[tuple[str, dict[str, Any]]]:
-        """onnxruntime's ``providers`` argument: the chosen one with its options, then its fallbacks."""
+    def providers(self, max_batch: int = 1, input_size: int | None = None,
+                  input_name: str = INPUT_NAME) -> list[tuple[str, dict[str, Any]]]:
+        """onnxruntime's ``providers`` argument: the chosen one with its options, then its fallbacks
+        (``max_batch``, ``input_size`` and ``input_name`` give TensorRT its optimisation profile)."""
         out = []
         for name in (self.provider, *FALLBACK[self.provider]):
             opts: dict[str, Any] = {}
@@ -99,7 +101,7 @@ class Placement:
                     opts.update(trt_engine_cache_enable=True, trt_engine_cache_path=str(self.trt_cache_dir),
                                 trt_timing_cache_enable=True, trt_timing_cache_path=str(self.trt_cache_dir))
                 if input_size:  # one engine for every batch size the service runs, built once
-                    shape = f"{INPUT_NAME}:{{}}x3x{input_size}x{input_size}"
+                    shape = f"{input_name}:{{}}x3x{input_size}x{input_size}"
                     opts.update(trt_profile_min_shapes=shape.format(1),
                                 trt_profile_opt_shapes=shape.format(max_batch),
                                 trt_profile_max_shapes=shape.format(max_batch))
@@ -152,11 +154,12 @@ def to_fp16(path: str | Path) -> bytes:
 
 
 def open_session(path: str | Path, placement: Placement = CPU, intra_op_threads: int = 0, max_batch: int = 1,
-                 input_size: int | None = None, spinning: bool = False):
+                 input_size: int | None = None, spinning: bool = False, input_name: str = INPUT_NAME):
     """An ``InferenceSession`` on ``path`` placed as asked; :class:`ProviderError` when it cannot be.
 
-    ``max_batch`` and ``input_size`` size TensorRT's optimisation profile (ignored elsewhere; for
-    TensorRT without ``input_size`` it is read from the model's metadata).
+    ``max_batch``, ``input_size`` and ``input_name`` (an object detector's may differ) give TensorRT its
+    optimisation profile (ignored elsewhere; for TensorRT without ``input_size`` it is read from the
+    model's metadata).
     """
     import onnxruntime as ort
 
@@ -167,7 +170,7 @@ def open_session(path: str | Path, placement: Placement = CPU, intra_op_threads:
     model: str | bytes = to_fp16(path) if placement.converts_to_fp16 else str(path)
     try:
         sess = ort.InferenceSession(model, session_options(intra_op_threads, spinning),
-                                    providers=placement.providers(max_batch, input_size))
+                                    providers=placement.providers(max_batch, input_size, input_name))
     except RuntimeError as e:  # onnxruntime's errors; on a GPU typically the driver or a library
         if placement.provider == "cpu":
             raise

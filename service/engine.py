@@ -217,7 +217,7 @@ class ModelRunner:
         placement = self.config.placement
         for i in range(self.config.sessions):
             sess = open_session(self.info.path, placement, self.config.intra_op_threads, self.max_batch,
-                                self.info.input_size)
+                                self.info.input_size, input_name=self.info.input_name)
             self.session_providers = sess.get_providers()
             run = self._runner(sess)
             self._warm_up(run)
@@ -328,16 +328,22 @@ class ModelRunner:
 
     def _work(self, run: Callable[[np.ndarray], list[np.ndarray]]) -> None:
         model = self.info.name
+        size = self.info.input_size
+        # The worker's input buffer, allocated once: each image is copied into it as CHW float32 in one
+        # pass (measured: 2.3 ms for a batch of 32 where casting the stacked, transposed batch took 51).
+        inputs = np.empty((self.max_batch, 3, size, size), np.float32)
+        scale = self.info.detector.input_scale if self.info.detector is not None else 1.0
         while (batch := self._take_batch()) is not None:
             live = self._live(batch)
             if not live:
                 continue
             started = time.monotonic()
             try:
-                x = np.ascontiguousarray(np.stack([j.image for j in live]).transpose(0, 3, 1, 2),
-                                         dtype=np.float32)  # (B, 3, S, S)
-                if self.info.detector is not None and self.info.detector.input_scale != 1.0:
-                    x *= np.float32(self.info.detector.input_scale)
+                x = inputs[:len(live)]  # (B, 3, S, S), contiguous
+                for i, job in enumerate(live):
+                    np.copyto(x[i], job.image.transpose(2, 0, 1))
+                if scale != 1.0:
+                    x *= np.float32(scale)
                 outs = run(x)
             except Exception as e:  # onnxruntime raises its own exception types
                 log.exception("inference failed on %s", model)

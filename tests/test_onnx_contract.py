@@ -54,6 +54,8 @@ def test_fallback_order_and_provider_options():
     assert opts["trt_profile_min_shapes"] == "image:1x3x224x224"
     assert opts["trt_profile_max_shapes"] == opts["trt_profile_opt_shapes"] == "image:32x3x224x224"
     assert Placement("tensorrt").providers()[0][1]["trt_fp16_enable"] is False
+    yolo = Placement("tensorrt").providers(1, 640, input_name="images")[0][1]  # an Ultralytics detector
+    assert yolo["trt_profile_min_shapes"] == yolo["trt_profile_max_shapes"] == "images:1x3x640x640"
     # TensorRT takes fp16 as a build flag; the other providers run a converted graph
     assert not Placement("tensorrt", precision="fp16").converts_to_fp16
     assert Placement("cuda", precision="fp16").converts_to_fp16 and Placement(precision="fp16").converts_to_fp16
