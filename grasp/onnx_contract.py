@@ -126,6 +126,13 @@ def check_available(placement: Placement) -> None:
         raise ProviderError(
             f"execution provider {placement.provider!r} ({placement.ort_provider}) is not available in this "
             f"onnxruntime build, which offers {have}; {GPU_EXTRA_HINT}, or set provider=cpu")
+    if placement.converts_to_fp16:
+        try:
+            import onnx  # noqa: F401
+            from onnxruntime.transformers import float16  # noqa: F401
+        except ImportError as e:
+            raise ProviderError(f"precision fp16 on {placement.provider} converts the graph, which needs the onnx "
+                                f"package ({e}); {GPU_EXTRA_HINT}") from None
 
 
 def session_options(intra_op_threads: int = 0, spinning: bool = False):

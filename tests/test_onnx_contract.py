@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from grasp.onnx_contract import (
     BoundRunner,
     Placement,
     ProviderError,
+    check_available,
     open_session,
 )
 
@@ -80,3 +82,11 @@ def test_open_session_and_io_binding_on_the_cpu(model_path):
             np.testing.assert_array_equal(g, p)
     smaller = bound.run(x[:1])  # a new batch size through the same binding
     np.testing.assert_array_equal(smaller[1], sess.run(["scores"], {INPUT_NAME: x[:1]})[0])
+
+
+def test_fp16_conversion_without_the_onnx_package_fails_at_the_check(monkeypatch):
+    check_available(Placement(precision="fp16"))  # onnx is installed here
+    monkeypatch.setitem(sys.modules, "onnx", None)  # as on a host with only the serve extra
+    with pytest.raises(ProviderError, match="fp16 on cpu converts the graph, which needs the onnx package"):
+        check_available(Placement(precision="fp16"))
+    check_available(CPU)  # fp32 needs no onnx
