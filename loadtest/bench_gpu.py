@@ -421,7 +421,7 @@ def targets(report: dict) -> dict:
     grpc_best = max((p["throughput_per_s"] for ph in gpu_sides for k, p in ph.items() if k.startswith("grpc_closed")),
                     default=None)
     s32 = report["service"].get("gpu", {}).get("phases", {}).get("grpc_streams_32", {}).get("worst_stream_p99_ms")
-    acc = report.get("parity", {}).get("accuracy", {})
+    acc = (report.get("parity") or {}).get("accuracy", {})
     delta = acc.get("top1_delta_points")
     return {"grpc_img_per_s": grpc_best, "grpc_img_per_s_target": TARGET_GRPC_IMG_S,
             "grpc_met": None if grpc_best is None else grpc_best >= TARGET_GRPC_IMG_S,
@@ -490,7 +490,29 @@ def plot(report: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def run(a: argparse.Namespace) -> dict:
+def _attempt(report: dict, what: str, fn, *args):
+    """Run one phase; a failure is recorded in ``report["errors"]`` and the run goes on (one device session)."""
+    try:
+        return fn(*args)
+    except (ProviderError, RuntimeError, OSError, ValueError, grpc.RpcError, httpx.HTTPError) as e:
+        report.setdefault("errors", []).append(f"{what}: {type(e).__name__}: {e}")
+        print(f"FAILED {what}: {e}", flush=True)
+        return None
+
+
+def _parity_phase(model: Path, plan: Plan, trt_cache: Path) -> dict:
+    if not CORNELL.is_dir():
+        return {"skipped": f"no Cornell crops at {CORNELL}"}
+    images, gts = validation_images(CORNELL, plan.parity_limit)
+    p = parity(model, images, gts, Placement(plan.provider, plan.device_id, "fp16", trt_cache))
+    print(f"  {p['images']} images: max score diff {p['outputs']['max_score_diff']:.4f}, top-1 agreement "
+          f"{p['top1_agreement']:.3f}, top-1 {p['accuracy']['reference']['top1']:.4f} (fp32) vs "
+          f"{p['accuracy']['test']['top1']:.4f}: {'PASS' if p['passed'] else 'FAIL'}", flush=True)
+    return p
+
+
+def run(a: argparse.Namespace, save) -> dict:
+    """The whole plan; ``save(report)`` is called after every phase, so a run cut short leaves its results."""
     models_dir = a.models
     model = models_dir / MODEL_FILE
     with tempfile.TemporaryDirectory(prefix="grasp-trt-") as tmp:
@@ -500,13 +522,15 @@ def run(a: argparse.Namespace) -> dict:
         if not a.quick and PROVIDERS["cuda"] not in have:
             raise SystemExit(f"bench_gpu: CUDAExecutionProvider is not in this onnxruntime build ({have}); install "
                              "onnxruntime-gpu (the gpu extra) on a GPU host, or run --quick on the CPU")
+        import onnxruntime
+
+        gpu = gpu_name()
+        print(f"GPU: {gpu}; onnxruntime {onnxruntime.__version__} {have}", flush=True)
         provider, why = ("cpu", "quick check") if a.quick else pick_provider(
             a.provider, model, a.device_id, a.precision, trt_cache, max(a.batches))
         plan = make_plan(a, provider, trt_cache)
         print(f"provider {provider} ({why}), precision {plan.precision}", flush=True)
-        import onnxruntime
-
-        report: dict = {"machine": {**machine(), "gpu": gpu_name(), "onnxruntime": onnxruntime.__version__,
+        report: dict = {"machine": {**machine(), "gpu": gpu, "onnxruntime": onnxruntime.__version__,
                                     "onnxruntime_providers": have},
                         "plan": {**{k: v for k, v in vars(plan).items() if k != "sides"}, "provider_choice": why},
                         "frames": {}, "network": [], "service": {}}
@@ -517,31 +541,27 @@ def run(a: argparse.Namespace) -> dict:
             for io_binding in ((False, True) if i == 0 else (False,)):
                 est = len(plan.batches) * (plan.net_seconds + 0.5) + (60 if provider == "tensorrt" else 5)
                 if clock.allows(f"network {provider}:{precision}", est):
-                    report["network"].append(net_throughput(model, placement, plan.batches, plan.net_seconds,
-                                                            io_binding, size))
+                    net = _attempt(report, f"network {provider}:{precision}", net_throughput, model, placement,
+                                   plan.batches, plan.net_seconds, io_binding, size)
+                    if net:
+                        report["network"].append(net)
+                    save(report)
         if plan.precision == "fp16" and clock.allows("fp16 parity", 60):
             print(f"fp16 parity on {plan.parity_limit or 'all'} validation images ...", flush=True)
-            if CORNELL.is_dir():
-                images, gts = validation_images(CORNELL, plan.parity_limit)
-                report["parity"] = parity(model, images, gts, Placement(plan.provider, plan.device_id, "fp16",
-                                                                       trt_cache))
-                p = report["parity"]
-                print(f"  {p['images']} images: max score diff {p['outputs']['max_score_diff']:.4f}, top-1 "
-                      f"agreement {p['top1_agreement']:.3f}, top-1 {p['accuracy']['reference']['top1']:.4f} (fp32) "
-                      f"vs {p['accuracy']['test']['top1']:.4f}: {'PASS' if p['passed'] else 'FAIL'}", flush=True)
-            else:
-                report["parity"] = {"skipped": f"no Cornell crops at {CORNELL}"}
+            report["parity"] = _attempt(report, "fp16 parity", _parity_phase, model, plan, trt_cache)
+            save(report)
         frames = camera_frames()
         report["frames"] = {"size": [FRAME_W, FRAME_H], "count": len(frames),
                             "jpeg_bytes_mean": int(np.mean([len(f) for f in frames])),
                             "source": "cornell crops scaled up" if CORNELL.is_dir() else "synthetic"}
         for name, env in plan.sides.items():
-            print(f"service [{name}] ...", flush=True)
-            report["service"][name] = service_side(name, env, models_dir, frames, plan, clock)
-            if name == "gpu" and plan.replicas > 1:
-                print(f"service [gpu x{plan.replicas} replicas] ...", flush=True)
-                report["service"][f"gpu-x{plan.replicas}"] = service_side(f"gpu-x{plan.replicas}", env, models_dir,
-                                                                         frames, plan, clock, plan.replicas)
+            runs = [(name, 1)] + ([(f"gpu-x{plan.replicas}", plan.replicas)] if name == "gpu" and plan.replicas > 1
+                                  else [])
+            for label, replicas in runs:
+                print(f"service [{label}] ...", flush=True)
+                report["service"][label] = _attempt(report, f"service {label}", service_side, label, env,
+                                                    models_dir, frames, plan, clock, replicas) or {}
+                save(report)
         report["targets"] = targets(report)
         report["skipped"] = clock.skipped
         report["total_s"] = round(clock.elapsed, 1)
@@ -580,12 +600,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
-    report = run(a)
     a.out.parent.mkdir(parents=True, exist_ok=True)
+    report = run(a, lambda r: a.out.write_text(json.dumps(r, indent=2)))
     a.out.write_text(json.dumps(report, indent=2))
     png = a.out.with_suffix(".png")
     plot(report, png)
     print(f"targets: {report['targets']}")
+    if report.get("errors"):
+        print(f"errors: {report['errors']}")
     print(f"total {report['total_s']} s; skipped: {report['skipped'] or 'nothing'}")
     print(f"report: {a.out}\nplot: {png}")
     return 0

@@ -29,7 +29,7 @@ def test_quick_run_writes_the_report_and_the_plot(tmp_path):
     done = _run("--quick", "--skip-cpu-service", "--out", str(out), cwd=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     report = json.loads(out.read_text())
-    assert report["plan"]["quick"] is True and report["skipped"] == []
+    assert report["plan"]["quick"] is True and report["skipped"] == [] and "errors" not in report
     nets = {(n["provider"], n["precision"], n["io_binding"]) for n in report["network"]}
     assert nets == {("cpu", "fp32", False), ("cpu", "fp32", True), ("cpu", "fp16", False)}
     assert all(r["images_per_s"] > 0 for n in report["network"] for r in n["by_batch"])
