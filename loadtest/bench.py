@@ -107,9 +107,10 @@ def percentiles(seconds: list[float]) -> dict[str, float | int]:
     return out
 
 
-def camera_frames() -> list[bytes]:
-    """640x480 JPEG frames: Cornell crops scaled up (real image content), or synthetic ones without the data."""
-    paths = sorted(CORNELL.glob("pcd*r.jpg"))[:: 311][:N_FRAMES] if CORNELL.is_dir() else []
+def camera_frames(root: Path = CORNELL) -> list[bytes]:
+    """640x480 JPEG frames: Cornell crops under ``root`` scaled up (real image content), or synthetic ones
+    without the data."""
+    paths = sorted(root.glob("pcd*r.jpg"))[:: 311][:N_FRAMES] if root.is_dir() else []
     frames = []
     rng = np.random.default_rng(0)
     for i in range(N_FRAMES):

@@ -500,10 +500,10 @@ def _attempt(report: dict, what: str, fn, *args):
         return None
 
 
-def _parity_phase(model: Path, plan: Plan, trt_cache: Path) -> dict:
-    if not CORNELL.is_dir():
-        return {"skipped": f"no Cornell crops at {CORNELL}"}
-    images, gts = validation_images(CORNELL, plan.parity_limit)
+def _parity_phase(model: Path, plan: Plan, trt_cache: Path, data: Path, subset: str) -> dict:
+    if not data.is_dir():
+        return {"skipped": f"no Cornell crops at {data}"}
+    images, gts = validation_images(data, plan.parity_limit, subset=subset)
     p = parity(model, images, gts, Placement(plan.provider, plan.device_id, "fp16", trt_cache))
     print(f"  {p['images']} images: max score diff {p['outputs']['max_score_diff']:.4f}, top-1 agreement "
           f"{p['top1_agreement']:.3f}, top-1 {p['accuracy']['reference']['top1']:.4f} (fp32) vs "
@@ -548,12 +548,13 @@ def run(a: argparse.Namespace, save) -> dict:
                     save(report)
         if plan.precision == "fp16" and clock.allows("fp16 parity", 60):
             print(f"fp16 parity on {plan.parity_limit or 'all'} validation images ...", flush=True)
-            report["parity"] = _attempt(report, "fp16 parity", _parity_phase, model, plan, trt_cache)
+            report["parity"] = _attempt(report, "fp16 parity", _parity_phase, model, plan, trt_cache, a.data,
+                                        a.data_subset)
             save(report)
-        frames = camera_frames()
+        frames = camera_frames(a.data)
         report["frames"] = {"size": [FRAME_W, FRAME_H], "count": len(frames),
                             "jpeg_bytes_mean": int(np.mean([len(f) for f in frames])),
-                            "source": "cornell crops scaled up" if CORNELL.is_dir() else "synthetic"}
+                            "source": f"cornell crops scaled up ({a.data})" if a.data.is_dir() else "synthetic"}
         for name, env in plan.sides.items():
             runs = [(name, 1)] + ([(f"gpu-x{plan.replicas}", plan.replicas)] if name == "gpu" and plan.replicas > 1
                                   else [])
@@ -582,6 +583,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--models", type=Path, default=REPO / "models")
     p.add_argument("--batches", type=_ints, default=[1, 4, 16, 32, 64, 128])
     p.add_argument("--net-seconds", type=float, default=1.0, help="per batch size and placement")
+    p.add_argument("--data", type=Path, default=CORNELL, help="Cornell crops: parity images and camera frames")
+    p.add_argument("--data-subset", choices=["val", "all"], default="val",
+                   help="all: --data holds only the validation split (python -m grasp.evaluation.parity "
+                   "--export-split DIR), e.g. carried to a GPU host")
     p.add_argument("--parity-limit", type=int, default=0, help="validation images for fp16 parity (0: all)")
     p.add_argument("--streams", type=_ints, default=[1, 8, 32], help="concurrent 40 FPS gRPC streams")
     p.add_argument("--fps", type=float, default=40.0)

@@ -15,6 +15,8 @@ Cornell crops (``../shared/data/cornell-crops``):
 Usage (prints a JSON report; exit 1 when outside the tolerance)::
 
     python -m grasp.evaluation.parity models/multigrasp.onnx --provider tensorrt --precision fp16
+    python -m grasp.evaluation.parity --export-split DIR   # the validation split alone, to carry
+    python -m grasp.evaluation.parity models/multigrasp.onnx --data DIR --subset all --provider cuda
 
 No torch: onnxruntime sessions through :func:`grasp.onnx_contract.open_session`.
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -95,18 +98,40 @@ def top1_agreement(reference: tuple[np.ndarray, np.ndarray], test: tuple[np.ndar
     return float(np.mean(same | (tie & proposed)))
 
 
-def validation_images(data: Path = CORNELL, limit: int = 0, split: str = "object", val_fraction: float = 0.2,
-                      seed: int = 0) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Images (S, S, 3) uint8 and ground-truth rectangles of the validation split (the first ``limit``; 0: all),
-    as ``grasp evaluate`` and training split them."""
+def _split_refs(data: Path, split: str, val_fraction: float, seed: int, subset: str) -> tuple[object, np.ndarray]:
     from grasp.data import open_dataset, split_indices
 
     ds = open_dataset(data)
-    _, val = split_indices(ds.group_ids, split, val_fraction, seed)
+    if subset == "all":
+        return ds, np.arange(len(ds))
+    if subset != "val":
+        raise ValueError(f"subset must be 'val' or 'all', got {subset!r}")
+    return ds, split_indices(ds.group_ids, split, val_fraction, seed)[1]
+
+
+def validation_images(data: Path = CORNELL, limit: int = 0, split: str = "object", val_fraction: float = 0.2,
+                      seed: int = 0, subset: str = "val") -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Images (S, S, 3) uint8 and ground-truth rectangles of the validation split (the first ``limit``; 0: all),
+    as ``grasp evaluate`` and training split them; ``subset="all"``: every sample of ``data`` (a folder written
+    by :func:`export_split`)."""
+    ds, idx = _split_refs(data, split, val_fraction, seed, subset)
     if limit:
-        val = val[:limit]
-    samples = [ds[int(i)] for i in val]
+        idx = idx[:limit]
+    samples = [ds[int(i)] for i in idx]
     return [s.image for s in samples], [s.positives for s in samples]
+
+
+def export_split(data: Path, out: Path, split: str = "object", val_fraction: float = 0.2, seed: int = 0) -> int:
+    """Copy the validation split's files (image, grasp labels) into ``out``, e.g. to take them to a GPU host
+    without the whole data set; read them back with ``subset="all"``.  Returns the number of samples."""
+    ds, idx = _split_refs(data, split, val_fraction, seed, "val")
+    out.mkdir(parents=True, exist_ok=True)
+    for i in idx:
+        ref = ds.refs[int(i)]
+        for path in (ref.image, ref.positives, ref.negatives):
+            if path is not None:
+                shutil.copyfile(path, out / path.name)
+    return len(idx)
 
 
 def _run(predictor: OnnxPredictor, images: Sequence[np.ndarray], batch: int) -> tuple[np.ndarray, np.ndarray, float]:
@@ -154,17 +179,26 @@ def _ranked(rects: np.ndarray, scores: np.ndarray) -> list[np.ndarray]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m grasp.evaluation.parity", description=__doc__.splitlines()[0])
-    p.add_argument("model", type=Path, help="ONNX grasp model (fp32)")
+    p.add_argument("model", type=Path, nargs="?", help="ONNX grasp model (fp32); not needed with --export-split")
     p.add_argument("--provider", choices=sorted(PROVIDERS), default="cpu")
     p.add_argument("--precision", choices=PRECISIONS, default="fp16")
     p.add_argument("--device-id", type=int, default=0)
     p.add_argument("--data", type=Path, default=CORNELL)
+    p.add_argument("--subset", choices=["val", "all"], default="val",
+                   help="all: every sample of --data (a folder written by --export-split)")
     p.add_argument("--limit", type=int, default=0, help="first N validation images (0: the whole split)")
+    p.add_argument("--export-split", type=Path, metavar="DIR",
+                   help="only copy the validation split's files into DIR (to take to a GPU host), then exit")
     p.add_argument("--batch", type=int, default=EVAL_BATCH)
     p.add_argument("--trt-cache-dir", type=Path)
     p.add_argument("--out", type=Path, help="also write the JSON report here")
     a = p.parse_args(argv)
-    images, gts = validation_images(a.data, a.limit)
+    if a.export_split:
+        print(f"{export_split(a.data, a.export_split)} validation samples copied to {a.export_split}")
+        return 0
+    if a.model is None:
+        p.error("the model is required (except with --export-split)")
+    images, gts = validation_images(a.data, a.limit, subset=a.subset)
     report = parity(a.model, images, gts, Placement(a.provider, a.device_id, a.precision, a.trt_cache_dir),
                     batch=a.batch)
     text = json.dumps(report, indent=2)

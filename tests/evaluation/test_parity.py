@@ -117,3 +117,15 @@ def test_the_command_line_writes_the_report_and_exits_by_the_verdict(model_path,
     out = tmp_path / "parity.json"
     rc = main([str(model_path), "--data", str(cornell_root), "--limit", "8", "--batch", "4", "--out", str(out)])
     assert rc == 0 and '"passed": true' in out.read_text() and "top1_agreement" in capsys.readouterr().out
+
+
+def test_the_exported_split_reads_back_as_the_same_validation_images(cornell_root, tmp_path, val):
+    out = tmp_path / "val"
+    n = main(["--data", str(cornell_root), "--export-split", str(out)])
+    assert n == 0 and len(list(out.glob("pcd*r.jpg"))) > N_IMAGES
+    images, gts = validation_images(out, limit=N_IMAGES, subset="all")
+    want_images, want_gts = val
+    assert len(images) == N_IMAGES
+    for a, b, g, h in zip(images, want_images, gts, want_gts, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(g, h)
