@@ -191,8 +191,9 @@ def open_session(path: str | Path, placement: Placement = CPU, intra_op_threads:
 
 
 class BoundRunner:
-    """Runs one session through I/O binding: the input placed on the provider's device in one copy,
-    the outputs written to host memory.  Not thread-safe: one per session and thread."""
+    """Runs one session through I/O binding: each batch is copied into an input buffer on the provider's
+    device, allocated once per batch size and reused, and the outputs are written to host memory.
+    Not thread-safe: one per session and thread."""
 
     def __init__(self, session, placement: Placement, input_name: str, output_names: list[str]) -> None:
         self._session = session
@@ -200,15 +201,21 @@ class BoundRunner:
         self._device = "cpu" if placement.provider == "cpu" else "cuda"
         self._device_id = 0 if placement.provider == "cpu" else placement.device_id
         self._input_name, self._output_names = input_name, list(output_names)
+        self._inputs: dict[tuple[int, ...], Any] = {}  # shape -> OrtValue on the device
 
     def run(self, x: np.ndarray) -> list[np.ndarray]:
-        """The outputs (host numpy arrays, in ``output_names`` order) for the batch ``x``."""
+        """The outputs (host numpy arrays, in ``output_names`` order) for the float32 batch ``x``."""
         import onnxruntime as ort
 
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        value = self._inputs.get(x.shape)
+        if value is None:
+            value = ort.OrtValue.ortvalue_from_shape_and_type(x.shape, np.float32, self._device, self._device_id)
+            self._inputs[x.shape] = value
+        value.update_inplace(x)  # one host-to-device copy
         b = self._binding
         b.clear_binding_inputs()
         b.clear_binding_outputs()
-        value = ort.OrtValue.ortvalue_from_numpy(np.ascontiguousarray(x), self._device, self._device_id)
         b.bind_ortvalue_input(self._input_name, value)
         for name in self._output_names:
             b.bind_output(name, "cpu")

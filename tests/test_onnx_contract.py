@@ -75,11 +75,14 @@ def test_open_session_and_io_binding_on_the_cpu(model_path):
     x = np.random.default_rng(0).integers(0, 256, (3, 3, 224, 224)).astype(np.float32)
     plain = sess.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
     bound = BoundRunner(sess, CPU, INPUT_NAME, list(OUTPUT_NAMES))
-    for _ in range(2):  # the binding is reused batch after batch
-        got = bound.run(x)
+    other = x[::-1].copy()  # same shape, other images: the reused input buffer must take the new data
+    for batch in (x, other, x):
+        got = bound.run(batch)
+        want = sess.run(list(OUTPUT_NAMES), {INPUT_NAME: batch})
         assert [g.shape for g in got] == [p.shape for p in plain]
-        for g, p in zip(got, plain, strict=True):
-            np.testing.assert_array_equal(g, p)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+    assert not np.array_equal(bound.run(other)[1], plain[1])
     smaller = bound.run(x[:1])  # a new batch size through the same binding
     np.testing.assert_array_equal(smaller[1], sess.run(["scores"], {INPUT_NAME: x[:1]})[0])
 
