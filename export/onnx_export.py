@@ -14,12 +14,10 @@ from torch import nn
 
 from grasp.framing import DEFAULT_SCALE
 from grasp.models import load_checkpoint
-from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES, open_session
+from grasp.onnx_contract import INPUT_NAME, METADATA_KEYS, OUTPUT_NAMES, open_session
 
 OPSET = 17
 PARITY_ATOL = 1e-2  # pixels / score units; float32 kernels differ between torch and onnxruntime
-METADATA_KEYS = ("model_name", "model_version", "input_size", "object_scale", "mean", "std", "anchors", "config",
-                 "val_accuracy", "train_config", "checkpoint")
 
 
 class ExportError(RuntimeError):
@@ -114,19 +112,17 @@ def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
 
 def check_contract(onnx_path: str | Path, size: int) -> None:
     """Check the written file as the service will read it: input, outputs and their shapes, metadata."""
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    session = open_session(onnx_path)
     inputs = [(i.name, len(i.shape)) for i in session.get_inputs()]
     outputs = [(o.name, len(o.shape)) for o in session.get_outputs()]
-    if inputs != [("image", 4)] or outputs != [("rects", 3), ("scores", 2)]:
+    if inputs != [(INPUT_NAME, 4)] or outputs != list(zip(OUTPUT_NAMES, (3, 2), strict=True)):
         raise ExportError(f"{onnx_path}: inputs {inputs} / outputs {outputs} are not the contract's "
                           "image[N,3,S,S] -> rects[N,K,5], scores[N,K]")
     meta = session.get_modelmeta().custom_metadata_map
     missing = [k for k in METADATA_KEYS if k not in meta]
     if missing:
         raise ExportError(f"{onnx_path}: metadata lacks {missing}")
-    rects, scores = session.run(["rects", "scores"], {"image": np.zeros((2, 3, size, size), np.float32)})
+    rects, scores = session.run(list(OUTPUT_NAMES), {INPUT_NAME: np.zeros((2, 3, size, size), np.float32)})
     if rects.shape[0] != 2 or rects.shape[2] != 5 or scores.shape != rects.shape[:2]:
         raise ExportError(f"{onnx_path}: a batch of 2 gave rects {rects.shape} and scores {scores.shape}")
     if not (np.isfinite(rects).all() and np.all((scores >= 0) & (scores <= 1))):
