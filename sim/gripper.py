@@ -33,7 +33,6 @@ if TYPE_CHECKING:  # pragma: no cover
 FINGER_THICKNESS = 0.01  # along the opening direction
 FINGER_WIDTH = 0.0135  # jaw size, across the opening direction
 FINGER_LENGTH = 0.1127
-FINGER_TRAVEL = 0.020833  # per finger (the real stroke; see the module docstring)
 MAX_OPENING = 0.10  # the widest slot's full opening
 PALM_HALF = (0.07, 0.025, 0.02)  # palm box half extents (x along the opening)
 PALM_MASS = 0.5

@@ -127,10 +127,6 @@ class ObjDet(nn.Module):
         return boxes, scores
 
 
-def build_objdet(config: ObjDetConfig) -> ObjDet:
-    return ObjDet(config)
-
-
 def save_objdet(path, model: ObjDet, metrics: dict | None = None, extra: dict | None = None) -> None:
     """Checkpoint: state dict + config + class names (+ metrics)."""
     torch.save(
