@@ -125,8 +125,8 @@ def detector_info(
 
 
 @dataclass(frozen=True)
-class Detections:
-    """Detections of one image: ``boxes (ndarray[N, 4])`` x0, y0, x1, y1, ``scores (N,)``, ``class_ids (N,)``.
+class ObjectBoxes:
+    """Object detections of one image: ``boxes (ndarray[N, 4])`` x0, y0, x1, y1, ``scores (N,)``, ``class_ids (N,)``.
 
     Sorted by score, highest first; ``classes`` names the class ids.
     """
@@ -143,14 +143,14 @@ class Detections:
     def names(self) -> list[str]:
         return [self.classes[int(i)] if int(i) < len(self.classes) else str(int(i)) for i in self.class_ids]
 
-    def of_class(self, name: str) -> Detections:
+    def of_class(self, name: str) -> ObjectBoxes:
         """Only the detections of class ``name``."""
         keep = np.array([n == name for n in self.names], dtype=bool).reshape(-1)
-        return Detections(self.boxes[keep], self.scores[keep], self.class_ids[keep], self.classes)
+        return ObjectBoxes(self.boxes[keep], self.scores[keep], self.class_ids[keep], self.classes)
 
-    def mapped(self, lb: Letterbox) -> Detections:
+    def mapped(self, lb: Letterbox) -> ObjectBoxes:
         """The detections with boxes in frame pixels."""
-        return Detections(lb.to_frame(self.boxes), self.scores, self.class_ids, self.classes)
+        return ObjectBoxes(lb.to_frame(self.boxes), self.scores, self.class_ids, self.classes)
 
     def to_json(self) -> list[dict]:
         """[{"class", "box": [x0, y0, x1, y1], "score"}] in rank order."""
@@ -203,14 +203,14 @@ def batched_nms(
 
 def _select(
     boxes: np.ndarray, class_scores: np.ndarray, classes: tuple[str, ...], conf: float, iou: float, max_det: int
-) -> Detections:
+) -> ObjectBoxes:
     """Best class per candidate, confidence threshold, class-aware NMS."""
     cls = np.argmax(class_scores, axis=1) if class_scores.shape[1] else np.zeros(len(boxes), np.int64)
     score = class_scores[np.arange(len(boxes)), cls] if len(boxes) else np.zeros(0, np.float32)
     ok = score >= conf
     boxes, score, cls = boxes[ok], score[ok], cls[ok]
     keep = batched_nms(boxes, score, cls, iou, max_det)
-    return Detections(
+    return ObjectBoxes(
         boxes[keep].astype(np.float64).reshape(-1, BOX_COORDS),
         score[keep].astype(np.float64),
         cls[keep].astype(np.int64),
@@ -225,7 +225,7 @@ def decode_grasp_layout(
     conf: float = DEFAULT_CONF,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
-) -> Detections:
+) -> ObjectBoxes:
     """Our layout for one image: boxes (K, 4) xyxy input px, scores (K, C) -> detections in input px."""
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_COORDS)
     scores = np.asarray(scores, dtype=np.float64)
@@ -239,7 +239,7 @@ def decode_ultralytics(
     conf: float = DEFAULT_CONF,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
-) -> Detections:
+) -> ObjectBoxes:
     """Ultralytics YOLOv8 layout for one image: output (4 + nc, A) or (1, 4 + nc, A) -> detections in input px."""
     out = np.asarray(output, dtype=np.float64)
     if out.ndim == 3:
@@ -269,7 +269,7 @@ def decode_outputs(
     conf: float = DEFAULT_CONF,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
-) -> Detections:
+) -> ObjectBoxes:
     """Decode image ``index`` of a batch of session outputs (name -> array), in detector-input pixels."""
     if info.layout == LAYOUT_GRASP:
         return decode_grasp_layout(outputs["boxes"][index], outputs["scores"][index], info.classes, conf, iou, max_det)
@@ -301,8 +301,8 @@ class OnnxObjectDetector:
 
     def detect(
         self, rgb: np.ndarray, conf: float = DEFAULT_CONF, iou: float = DEFAULT_IOU, max_det: int = DEFAULT_MAX_DET
-    ) -> Detections:
-        """Detections (frame pixels) in an RGB frame (H, W, 3) uint8."""
+    ) -> ObjectBoxes:
+        """Object boxes (frame pixels) in an RGB frame (H, W, 3) uint8."""
         x, lb = to_input(rgb, self.info)
         outs = self.session.run(self.output_names, {self.info.input_name: x})
         return decode_outputs(dict(zip(self.output_names, outs, strict=True)), self.info, 0, conf, iou, max_det).mapped(

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grasp.objdet_post import Detections
+from grasp.objdet_post import ObjectBoxes
 from grasp.postprocess import grasps_to_json
 
 RULES = ("highest_score", "nearest_centroid")
@@ -162,7 +162,7 @@ def order_grasps(rects: np.ndarray, scores: np.ndarray, box: np.ndarray, rule: s
 
 
 def select_object_grasps(
-    detections: Detections,
+    detections: ObjectBoxes,
     rects: np.ndarray,
     scores: np.ndarray,
     name: str,

@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from grasp.evaluation.detection import mean_average_precision
 from grasp.geometry import to_corners
-from grasp.objdet_post import Detections, OnnxObjectDetector
+from grasp.objdet_post import ObjectBoxes, OnnxObjectDetector
 from grasp.objects import DEFAULT_SHRINK, RULES, select_object_grasps
 from sim.planners import OnnxModel
 from sim.tool_scenes import ToolWorld, make_tool_scene, render_tool_scene, scene_seed
@@ -89,9 +89,9 @@ def _service_request(url: str, rgb: np.ndarray, name: str, rule: str) -> tuple[d
     return body, (time.perf_counter() - t0) * MS
 
 
-def _gt_detections(labels, classes: tuple[str, ...]) -> Detections:
+def _gt_detections(labels, classes: tuple[str, ...]) -> ObjectBoxes:
     tools = [lb for lb in labels if lb.cls is not None]
-    return Detections(
+    return ObjectBoxes(
         np.array([lb.box for lb in tools], float).reshape(-1, 4),
         np.ones(len(tools)),
         np.array([classes.index(lb.cls) for lb in tools], int),
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> dict:
             t1 = time.perf_counter()
             ranked = grasp.predict(obs.rgb)
             t2 = time.perf_counter()
-            dets = Detections(
+            dets = ObjectBoxes(
                 *(a[dets_all.scores >= PICK_CONF] for a in (dets_all.boxes, dets_all.scores, dets_all.class_ids)),
                 classes,
             )

@@ -22,7 +22,7 @@ import numpy as np
 from PIL import Image
 
 from grasp.framing import Framing, frame_to_input
-from grasp.objdet_post import DEFAULT_CONF, Detections, Letterbox, decode_outputs, letterbox
+from grasp.objdet_post import DEFAULT_CONF, Letterbox, ObjectBoxes, decode_outputs, letterbox
 from grasp.objects import DEFAULT_RULE, RULES, ObjectQuery, UnknownObjectError, select_object_grasps
 from grasp.postprocess import grasps_to_json, rank_grasps
 from service.engine import DETECTOR, Engine, ModelInfo, RunStats
@@ -121,7 +121,7 @@ class ObjectDetection:
 
 @dataclass(frozen=True)
 class _Decoded:
-    detections: Detections
+    detections: ObjectBoxes
     stats: RunStats
     seconds: float
 

@@ -18,7 +18,6 @@ import json
 import urllib.error
 import urllib.parse
 import urllib.request
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -27,7 +26,7 @@ import numpy as np
 
 from grasp.framing import frame_to_input
 from grasp.geometry import wrap_angle
-from grasp.postprocess import rank_grasps
+from grasp.postprocess import Ranked, rank_grasps
 from sim.camera import frame_scale
 from sim.labels import LABEL_JAW_PX, LABEL_PAD_PX, MIN_OBJECT_PIXELS, MIN_WIDTH_PX, random_candidates
 from sim.scene import Observation
@@ -42,14 +41,6 @@ class Planner(Protocol):
 
     def plan(self, obs: Observation, rng: np.random.Generator) -> np.ndarray | None:
         """One rectangle (5,) in frame pixels, or None."""
-
-
-@dataclass
-class Ranked:
-    """Ranked grasps of one frame: rects (K, 5) in frame pixels and scores (K,)."""
-
-    rects: np.ndarray
-    scores: np.ndarray
 
 
 class OnnxModel:

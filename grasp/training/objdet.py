@@ -92,7 +92,7 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tup
     return np.clip(x, 0, 255).astype(np.float32), b
 
 
-def build_targets(
+def build_objdet_targets(
     boxes: np.ndarray, labels: np.ndarray, grid: int, stride: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per cell (grid * grid): heatmap (K,), positive weight (K,) (0 = negative), class (K,), box (K, 4)."""
@@ -178,7 +178,7 @@ def evaluate_map(model: ObjDet, images: np.ndarray, boxes: list, labels: list, b
     return mean_average_precision(preds, gts, model.config.num_classes, iou_threshold=0.5)
 
 
-def train(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
+def train_objdet(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
     """Train on ``cfg.data/train``, evaluate mAP@0.5 on ``cfg.data/heldout`` each epoch; returns the summary."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
@@ -225,7 +225,7 @@ def train(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
             for i in idx:
                 x, b = augment(images[i], boxes[i], rng)
                 xs.append(x)
-                targets.append(build_targets(b, labels[i], grid, mcfg.stride))
+                targets.append(build_objdet_targets(b, labels[i], grid, mcfg.stride))
             x = torch.from_numpy(np.stack(xs)).permute(0, 3, 1, 2).contiguous()
             heat, weight, cls, tbox = (torch.from_numpy(np.stack(t)) for t in zip(*targets, strict=True))
             for g in opt.param_groups:
@@ -276,7 +276,7 @@ def main(argv: list[str] | None = None) -> None:
     for k, v in asdict(ObjDetTrainConfig()).items():
         ap.add_argument(f"--{k.replace('_', '-')}", type=type(v), default=v)
     args = ap.parse_args(argv)
-    summary = train(ObjDetTrainConfig(**vars(args)))
+    summary = train_objdet(ObjDetTrainConfig(**vars(args)))
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}, indent=1))
 
 

@@ -12,7 +12,7 @@ import torch
 from export.objdet import export_objdet
 from grasp.models.objdet import ObjDet, ObjDetConfig, load_objdet
 from grasp.objdet_post import LAYOUT_GRASP, OnnxObjectDetector
-from grasp.training.objdet import ObjDetTrainConfig, augment, build_targets, train
+from grasp.training.objdet import ObjDetTrainConfig, augment, build_objdet_targets, train_objdet
 from sim.tool_scenes import ToolSceneConfig, write_dataset
 from sim.tools import TOOL_CLASSES
 
@@ -30,7 +30,7 @@ def tiny_data(tmp_path_factory):
 
 def test_training_run_checkpoint_and_export(tiny_data, tmp_path):
     out = tmp_path / "run"
-    summary = train(ObjDetTrainConfig(data=str(tiny_data), out=str(out), epochs=2, batch_size=2), progress=False)
+    summary = train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(out), epochs=2, batch_size=2), progress=False)
     assert summary["train_scenes"] == 4 and summary["heldout_scenes"] == 2
     assert len(summary["history"]) == 2 and 0.0 <= summary["best_map50"] <= 1.0
     model, ckpt = load_objdet(out / "best.pt")
@@ -48,8 +48,8 @@ def test_training_run_checkpoint_and_export(tiny_data, tmp_path):
 
 
 def test_seeded_training_is_reproducible(tiny_data, tmp_path):
-    a = train(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "a"), epochs=1, batch_size=2), False)
-    b = train(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "b"), epochs=1, batch_size=2), False)
+    a = train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "a"), epochs=1, batch_size=2), False)
+    b = train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "b"), epochs=1, batch_size=2), False)
     assert a["history"][0]["loss_obj"] == b["history"][0]["loss_obj"]
 
 
@@ -62,7 +62,7 @@ def test_model_output_layout():
 
 
 def test_targets_mark_the_centre_cell():
-    heat, weight, cls, tbox = build_targets(np.array([[40.0, 40.0, 104.0, 72.0]]), np.array([2]), 32, 8)
+    heat, weight, cls, tbox = build_objdet_targets(np.array([[40.0, 40.0, 104.0, 72.0]]), np.array([2]), 32, 8)
     centre = (56 // 8) * 32 + (72 // 8)
     assert heat[centre] == 1.0 and weight[centre] == 1.0 and cls[centre] == 2
     np.testing.assert_allclose(tbox[centre], [40, 40, 104, 72])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from grasp.objdet_post import Detections
+from grasp.objdet_post import ObjectBoxes
 from grasp.objects import (
     UnknownObjectError,
     centres_in_box,
@@ -16,8 +16,8 @@ from grasp.objects import (
 CLASSES = ("hammer", "pliers", "wrench")
 
 
-def _dets(boxes, scores, cls) -> Detections:
-    return Detections(np.array(boxes, float), np.array(scores, float), np.array(cls, int), CLASSES)
+def _dets(boxes, scores, cls) -> ObjectBoxes:
+    return ObjectBoxes(np.array(boxes, float), np.array(scores, float), np.array(cls, int), CLASSES)
 
 
 def _rect(x, y, w=30.0, h=10.0, a=0.0):

@@ -18,7 +18,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 from service_testlib import Running, encode, make_settings, running
 
-from grasp.objdet_post import Detections
+from grasp.objdet_post import ObjectBoxes
 from grasp.objects import shrink_box
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 from service.engine import DETECTOR, read_model_info
@@ -131,7 +131,7 @@ def test_same_answer_as_computed_here(http, object_models):
     ref = reference_grasps(object_models, "multigrasp.onnx", _frame(), SCALE, top_k=100)
     rects = np.array([[*g["center"], g["width"], g["height"], g["angle"]] for g in ref])
     scores = np.array([g["score"] for g in ref])
-    dets = Detections(BOXES.astype(float) * 2, SCORES.max(1).astype(float), SCORES.argmax(1), tuple(CLASSES))
+    dets = ObjectBoxes(BOXES.astype(float) * 2, SCORES.max(1).astype(float), SCORES.argmax(1), tuple(CLASSES))
     want = select_object_grasps(dets, rects, scores, "hammer", "nearest_centroid").to_json()["grasps"][:5]
     got = _post(http, object="hammer", rule="nearest_centroid").json()["grasps"]
     assert len(got) == len(want)
