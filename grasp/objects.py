@@ -115,6 +115,12 @@ class ObjectQuery:
             return f"{self.name} detected ({len(self.instances)}) but no grasp lies on it"
         return f"{self.name}: {len(self.instances)} detected"
 
+    def limited(self, per_instance: int) -> ObjectQuery:
+        """The same answer with at most ``per_instance`` grasps on each instance (the first in rule order)."""
+        k = per_instance
+        return ObjectQuery(self.name, self.rule, [
+            InstanceGrasps(g.instance, g.rects[:k], g.scores[:k], g.indices[:k]) for g in self.instances])
+
     def grasps_json(self) -> list[dict]:
         """Grasp records (``grasp.postprocess.grasps_to_json``) each tagged with ``"object"``."""
         out = []

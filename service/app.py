@@ -24,11 +24,11 @@ import cv2
 import grpc
 import uvicorn
 
-from service.detector import Detector
 from service.engine import Engine, EngineConfig, find_models
 from service.grpc_server import create_server
 from service.http_app import create_app
 from service.metrics import Metrics
+from service.pipeline import RequestPipeline
 from service.security import Tokens, server_tls
 from service.settings import Settings
 
@@ -88,8 +88,8 @@ class Service:
         self.tokens = Tokens.from_settings(settings)
         self.metrics = Metrics()
         self.engine = Engine(find_models(settings.models_dir), engine_config(settings), self.metrics)
-        self.detector = Detector(self.engine, settings, self.metrics)
-        self.app = create_app(self.detector, self.metrics, self.tokens)
+        self.pipeline = RequestPipeline(self.engine, settings, self.metrics)
+        self.app = create_app(self.pipeline, self.metrics, self.tokens)
         self.http_port = 0
         self.grpc_port = 0
         self.listening = threading.Event()  # set once both ports are bound (for callers in other threads)
@@ -116,7 +116,7 @@ class Service:
                 self._loop.add_signal_handler(sig, self._stop.set)
         sock = _bind(s.host, s.http_port)
         self.http_port = sock.getsockname()[1]
-        grpc_server, self.grpc_port = create_server(f"{s.host}:{s.grpc_port}", self.detector, self.metrics,
+        grpc_server, self.grpc_port = create_server(f"{s.host}:{s.grpc_port}", self.pipeline, self.metrics,
                                                     self.tokens, self.tls)
         config = uvicorn.Config(self.app, log_config=None, access_log=False, lifespan="off",
                                 timeout_graceful_shutdown=max(s.shutdown_grace_s, LISTENER_CLOSE_S),
@@ -142,7 +142,7 @@ class Service:
             await asyncio.wait({loading, stop}, return_when=asyncio.FIRST_COMPLETED)
             if loading.done():
                 loading.result()
-                await self.detector.warm_up()
+                await self.pipeline.warm_up()
                 self.metrics.ready.set(1)
                 log.info("ready: models %s", ", ".join(f"{i.alias}={i.name}@{i.version}"
                                                        for i in self.engine.models.values()))
@@ -169,19 +169,19 @@ class Service:
     async def _shutdown(self, http: _Uvicorn, http_task: asyncio.Task, grpc_server: grpc.aio.Server,
                         loading: asyncio.Task) -> None:
         started = time.monotonic()
-        self.detector.draining = True
+        self.pipeline.draining = True
         self.metrics.ready.set(0)
         log.info("draining: not ready; %d request(s) in flight, grace %.1f s",
-                 self.detector.in_flight, self.settings.shutdown_grace_s)
-        drained = await self.detector.drained(self.settings.shutdown_grace_s)
+                 self.pipeline.in_flight, self.settings.shutdown_grace_s)
+        drained = await self.pipeline.drained(self.settings.shutdown_grace_s)
         if not drained:
             log.warning("grace period over with %d request(s) in flight: cancelling them",
-                        self.detector.in_flight)
+                        self.pipeline.in_flight)
         await grpc_server.stop(LISTENER_CLOSE_S)
         http.should_exit = True
         await http_task
         with contextlib.suppress(Exception):  # a failed load was reported by run()
             await loading
         await asyncio.to_thread(self.engine.close)
-        self.detector.close()
+        self.pipeline.close()
         log.info("stopped in %.2f s", time.monotonic() - started)

@@ -1,4 +1,7 @@
-"""The gRPC API (``grasp.v1.GraspDetector``) over the shared detector, with health and reflection.
+"""The gRPC API (``grasp.v1.GraspDetector``) over the shared request pipeline, with health and reflection.
+
+Each frame goes through ``service.pipeline.RequestPipeline.handle`` (as HTTP requests do); replies
+are built from its result (``to_result``).
 
 * ``Detect``: one frame, its result; errors are statuses from ``service.errors.ERROR_TABLE``.
 * ``Frame.object`` (optionally with ``Frame.rule``, as HTTP's ``?object=&rule=``): the grasps on that
@@ -8,7 +11,7 @@
   pending one, which is dropped and counted (``dropped_before``), so a client
   sending faster than it is served sees fresh results, never a growing queue.
   A frame that cannot be served gets a result with ``error`` set.
-* ``grpc.health.v1.Health`` answers from the detector's readiness (NOT_SERVING
+* ``grpc.health.v1.Health`` answers from the pipeline's readiness (NOT_SERVING
   while loading or draining); server reflection lists all three services.
 * Keepalive settings let clients ping every 10 s or more without GOAWAY.
 * Security (``service.security``): TLS from the settings' certificate (mutual TLS with
@@ -22,16 +25,19 @@ import asyncio
 import contextlib
 import time
 from collections.abc import AsyncIterator
+from functools import partial
 
 import grpc
+import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
-from grasp.postprocess import grasps_to_json
+from grasp.geometry import to_corners
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
-from service.detector import Detection, Detector, ObjectDetection
 from service.errors import RETRYABLE, ErrorKind, ServiceError
 from service.metrics import Metrics
+from service.pipeline import GraspRequest, RequestPipeline
+from service.results import Detection, ObjectDetection
 from service.security import ServerTls, TokenInterceptor, Tokens
 from service.settings import Settings
 
@@ -58,39 +64,48 @@ def server_options(settings: Settings) -> list[tuple[str, int]]:
     ]
 
 
-def to_proto(det: Detection, frame: grasp_pb2.Frame) -> grasp_pb2.GraspResult:
-    """A detection as the result of ``frame``."""
-    grasps = [
-        grasp_pb2.Grasp(center=grasp_pb2.Point(x=g["center"][0], y=g["center"][1]), width=g["width"],
-                        height=g["height"], angle=g["angle"], score=g["score"],
-                        corners=[grasp_pb2.Point(x=x, y=y) for x, y in g["corners"]])
-        for g in grasps_to_json(det.rects, det.scores)
+def grasp_protos(rects: np.ndarray, scores: np.ndarray) -> list[grasp_pb2.Grasp]:
+    """Ranked rects (K, 5) and scores (K,) as protobuf grasps (the JSON records' fields,
+    ``grasp.postprocess.grasps_to_json``)."""
+    return [
+        grasp_pb2.Grasp(center=grasp_pb2.Point(x=float(r[0]), y=float(r[1])), width=float(r[2]),
+                        height=float(r[3]), angle=float(r[4]), score=float(s),
+                        corners=[grasp_pb2.Point(x=float(x), y=float(y)) for x, y in c])
+        for r, s, c in zip(rects, scores, to_corners(rects), strict=True)
     ]
+
+
+def _result(det: Detection, frame: grasp_pb2.Frame, grasps: list[grasp_pb2.Grasp],
+            found: bool) -> grasp_pb2.GraspResult:
     t = det.timing
     return grasp_pb2.GraspResult(
         frame_id=frame.frame_id, capture_time_ns=frame.capture_time_ns, model=det.model.alias,
         model_version=det.model.version, width=det.width, height=det.height, grasps=grasps,
         timing=grasp_pb2.Timing(decode_ms=t.decode, queue_ms=t.queue, inference_ms=t.inference,
                                 postprocess_ms=t.postprocess, total_ms=t.total),
-        found=True)
+        found=found)
+
+
+def to_proto(det: Detection, frame: grasp_pb2.Frame) -> grasp_pb2.GraspResult:
+    """A detection as the result of ``frame``."""
+    return _result(det, frame, grasp_protos(det.rects, det.scores), found=True)
 
 
 def to_object_proto(obj: ObjectDetection, frame: grasp_pb2.Frame) -> grasp_pb2.GraspResult:
     """An object request's result: the grasps on the instances (instances by detection confidence, each
     one's grasps in rule order), ``found`` and the instances as ``objects``."""
-    body = obj.to_json()
-    result = to_proto(obj.grasps, frame)
-    del result.grasps[:]
-    result.grasps.extend(
-        grasp_pb2.Grasp(center=grasp_pb2.Point(x=g["center"][0], y=g["center"][1]), width=g["width"],
-                        height=g["height"], angle=g["angle"], score=g["score"],
-                        corners=[grasp_pb2.Point(x=x, y=y) for x, y in g["corners"]])
-        for g in body["grasps"])
-    result.found = body["found"]
-    result.rule = body["rule"]
-    result.objects.extend(grasp_pb2.DetectedObject(label=o["class"], score=o["score"], box=o["box"])
-                          for o in body["objects"])
+    q = obj.query
+    result = _result(obj.grasps, frame, grasp_protos(q.rects, q.scores), found=q.found)
+    result.rule = q.rule
+    result.objects.extend(grasp_pb2.DetectedObject(label=g.instance.cls, score=float(g.instance.score),
+                                                   box=[float(v) for v in g.instance.box])
+                          for g in q.instances)
     return result
+
+
+def to_result(result: Detection | ObjectDetection, frame: grasp_pb2.Frame) -> grasp_pb2.GraspResult:
+    """The pipeline's result for ``frame`` as its reply."""
+    return to_object_proto(result, frame) if isinstance(result, ObjectDetection) else to_proto(result, frame)
 
 
 class _LatestFrame:
@@ -127,36 +142,27 @@ class _LatestFrame:
 
 
 class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
-    """Detect and DetectStream over the shared :class:`Detector`."""
+    """Detect and DetectStream over the shared :class:`RequestPipeline`."""
 
-    def __init__(self, detector: Detector, metrics: Metrics) -> None:
-        self.detector = detector
+    def __init__(self, pipeline: RequestPipeline, metrics: Metrics) -> None:
+        self.pipeline = pipeline
         self.metrics = metrics
 
     async def _detect(self, frame: grasp_pb2.Frame, started: float,
                       context: grpc.aio.ServicerContext) -> grasp_pb2.GraspResult:
-        params = self.detector.params(frame.model or None, frame.top_k or None, frame.min_score,
-                                      frame.scale or None)
         remaining = context.time_remaining()
-        deadline = self.detector.deadline(started, None if remaining is None else remaining * MS)
-        if frame.object:
-            det_info, rule = self.detector.object_request(frame.object, frame.rule or None)
-            with self.detector.admit_object(params, det_info):
-                self._check_size(frame)
-                obj = await self.detector.detect_object(frame.image, params, frame.object, rule, deadline, started)
-            return to_object_proto(obj, frame)
-        if frame.rule:
-            raise ServiceError(ErrorKind.INVALID_ARGUMENT, f"rule {frame.rule!r} applies to object requests "
-                               "(set Frame.object)")
-        with self.detector.admit(params):
-            self._check_size(frame)
-            det = await self.detector.detect(frame.image, params, deadline, started)
-        return to_proto(det, frame)
+        ask = GraspRequest(model=frame.model or None, top_k=frame.top_k or None, min_score=frame.min_score,
+                           scale=frame.scale or None, deadline_ms=None if remaining is None else remaining * MS,
+                           object=frame.object or None, rule=frame.rule or None)
+        return to_result(await self.pipeline.handle(ask, partial(self._image, frame), started), frame)
 
-    def _check_size(self, frame: grasp_pb2.Frame) -> None:
-        if len(frame.image) > self.detector.settings.max_body_bytes:
+    async def _image(self, frame: grasp_pb2.Frame) -> bytes:
+        """The frame's image, refused (BODY_TOO_LARGE) over the body limit."""
+        limit = self.pipeline.settings.max_body_bytes
+        if len(frame.image) > limit:
             raise ServiceError(ErrorKind.BODY_TOO_LARGE, f"image of {len(frame.image)} bytes is over the "
-                               f"limit of {self.detector.settings.max_body_bytes}")
+                               f"limit of {limit}")
+        return frame.image
 
     def _observe(self, route: str, code: grpc.StatusCode, started: float) -> None:
         self.metrics.request_seconds.labels("grpc", route, code.name).observe(time.monotonic() - started)
@@ -189,7 +195,7 @@ class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
         try:
             while (item := await slot.take()) is not None:
                 frame, received = item
-                if self.detector.draining:
+                if self.pipeline.draining:
                     await context.abort(grpc.StatusCode.UNAVAILABLE, "draining: the server is shutting down")
                 try:
                     result = await self._detect(frame, received, context)
@@ -212,15 +218,15 @@ class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
 
 
 class ReadinessHealth(health_pb2_grpc.HealthServicer):
-    """``grpc.health.v1``: SERVING exactly when the detector is ready (overall and for the API)."""
+    """``grpc.health.v1``: SERVING exactly when the pipeline is ready (overall and for the API)."""
 
-    def __init__(self, detector: Detector) -> None:
-        self.detector = detector
+    def __init__(self, pipeline: RequestPipeline) -> None:
+        self.pipeline = pipeline
 
     def _status(self, service: str) -> int | None:
         if service not in ("", SERVICE_NAME):
             return None
-        return (health_pb2.HealthCheckResponse.SERVING if self.detector.ready
+        return (health_pb2.HealthCheckResponse.SERVING if self.pipeline.ready
                 else health_pb2.HealthCheckResponse.NOT_SERVING)
 
     async def Check(self, request: health_pb2.HealthCheckRequest,  # noqa: N802
@@ -243,7 +249,7 @@ class ReadinessHealth(health_pb2_grpc.HealthServicer):
             await asyncio.sleep(HEALTH_POLL_S)
 
 
-def create_server(address: str, detector: Detector, metrics: Metrics, tokens: Tokens | None = None,
+def create_server(address: str, pipeline: RequestPipeline, metrics: Metrics, tokens: Tokens | None = None,
                   tls: ServerTls | None = None) -> tuple[grpc.aio.Server, int]:
     """An unstarted ``grpc.aio`` server bound to ``address`` (``host:0``: any port) and its port.
 
@@ -252,9 +258,9 @@ def create_server(address: str, detector: Detector, metrics: Metrics, tokens: To
     ``await server.stop(grace_s)``.
     """
     interceptors = [TokenInterceptor(tokens, metrics)] if tokens is not None else []
-    server = grpc.aio.server(options=server_options(detector.settings), interceptors=interceptors)
-    grasp_pb2_grpc.add_GraspDetectorServicer_to_server(GraspDetectorServicer(detector, metrics), server)
-    health_pb2_grpc.add_HealthServicer_to_server(ReadinessHealth(detector), server)
+    server = grpc.aio.server(options=server_options(pipeline.settings), interceptors=interceptors)
+    grasp_pb2_grpc.add_GraspDetectorServicer_to_server(GraspDetectorServicer(pipeline, metrics), server)
+    health_pb2_grpc.add_HealthServicer_to_server(ReadinessHealth(pipeline), server)
     reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)
     port = (server.add_insecure_port(address) if tls is None
             else server.add_secure_port(address, tls.grpc_credentials()))

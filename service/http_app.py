@@ -8,15 +8,20 @@ Errors are JSON ``{"error": {"code", "message"}}`` with the status from
 ``service.errors.ERROR_TABLE``.  With access tokens configured, ``/grasps*`` need
 ``Authorization: Bearer <token>`` (``service.security.check_token``, else 401); health,
 metadata and ``/metrics`` stay open for probes and Prometheus.
+
+The routes are module-level functions on two routers (``detection_routes``, token-guarded, and
+``open_routes``); each takes the request pipeline (``service.pipeline``) from ``app.state``, where
+:func:`create_app` puts it with the metrics and tokens.
 """
 
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import Depends, FastAPI, Header, Query, Request, Security
+from fastapi import APIRouter, Depends, FastAPI, Header, Query, Request, Security
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.security import HTTPBearer
@@ -27,12 +32,13 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from grasp import __version__
 from grasp.objects import RULES
-from service.detector import Detection, Detector, ObjectDetection
 from service.engine import ModelInfo
 from service.errors import ErrorKind, ServiceError
 from service.images import check_media_type, media_type
 from service.metrics import Metrics
+from service.pipeline import GraspRequest, RequestPipeline
 from service.render import render_png
+from service.results import Detection, ObjectDetection
 from service.security import AUTHORIZATION, Tokens, check_token
 
 MULTIPART = "multipart/form-data"
@@ -147,117 +153,140 @@ def model_metadata(info: ModelInfo) -> dict[str, Any]:
     }
 
 
-def create_app(detector: Detector, metrics: Metrics, tokens: Tokens | None = None) -> FastAPI:
-    """The FastAPI app over a started (or starting) detector; ``tokens``: ``/grasps*`` need one."""
-    settings = detector.settings
+
+
+# ---------------------------------------------------------------- app state and dependencies
+
+
+def get_pipeline(request: Request) -> RequestPipeline:
+    """The app's request pipeline (``app.state.pipeline``, set by :func:`create_app`)."""
+    return request.app.state.pipeline
+
+
+Pipeline = Annotated[RequestPipeline, Depends(get_pipeline)]
+# Declared for the OpenAPI page (its Authorize button); the check reads the raw header itself.
+_BEARER = HTTPBearer(auto_error=False, description="an access token (when the service has tokens on)")
+
+
+async def require_token(request: Request, _: Annotated[object, Security(_BEARER)] = None) -> None:
+    """The ``/grasps*`` guard: ``service.security.check_token`` on the Authorization header."""
+    check_token(request.app.state.tokens, request.headers.getlist(AUTHORIZATION))
+
+
+async def _service_error(request: Request, err: ServiceError) -> JSONResponse:
+    request.app.state.metrics.rejections.labels(err.kind.value).inc()
+    return _error_response(err)
+
+
+async def _validation_error(request: Request, err: RequestValidationError) -> JSONResponse:
+    problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
+    return await _service_error(request, ServiceError(ErrorKind.INVALID_ARGUMENT, problems))
+
+
+async def _serve(request: Request, pipeline: RequestPipeline, ask: GraspRequest) -> Detection | ObjectDetection:
+    """One request through the pipeline, the image read from the body."""
+    started = time.monotonic()
+    return await pipeline.handle(ask, partial(read_image, request, pipeline.settings.max_body_bytes), started)
+
+
+def _model(pipeline: RequestPipeline, name: str) -> ModelInfo:
+    try:
+        return pipeline.engine.runner(name).info
+    except ServiceError:
+        raise ServiceError(ErrorKind.NOT_FOUND, f"no model {name!r}; loaded: "
+                           f"{sorted(pipeline.engine.models)}") from None
+
+
+# ---------------------------------------------------------------- detection routes (token-guarded)
+
+detection_routes = APIRouter()
+
+
+@detection_routes.post("/grasps", openapi_extra={"requestBody": IMAGE_BODY},
+                       summary="Ranked grasps of one image, in its pixels (optionally only on a named object)")
+async def grasps(request: Request, pipeline: Pipeline, model: ModelQ = None, top_k: TopKQ = None,
+                 min_score: MinScoreQ = None, scale: ScaleQ = None, deadline_ms: DeadlineH = None,
+                 object: ObjectQ = None, rule: RuleQ = None) -> dict:  # noqa: A002
+    ask = GraspRequest(model, top_k, min_score, scale, deadline_ms, object, rule)
+    return (await _serve(request, pipeline, ask)).to_json()
+
+
+@detection_routes.post("/grasps/render", openapi_extra={"requestBody": IMAGE_BODY}, response_class=Response,
+                       responses={200: {"content": {"image/png": {}}}},
+                       summary="The image with its grasps drawn (PNG)")
+async def grasps_render(request: Request, pipeline: Pipeline, model: ModelQ = None, top_k: TopKQ = None,
+                        min_score: MinScoreQ = None, scale: ScaleQ = None,
+                        deadline_ms: DeadlineH = None) -> Response:
+    det = await _serve(request, pipeline, GraspRequest(model, top_k, min_score, scale, deadline_ms))
+    assert isinstance(det, Detection)  # no object was asked for
+    png = await pipeline.run_in_pool(render_png, det.frame, det.rects)
+    return Response(png, media_type="image/png")
+
+
+# ---------------------------------------------------------------- open routes: page, objects, health, metadata
+
+open_routes = APIRouter()
+
+
+@open_routes.get("/objects", summary="Object classes the loaded detector finds (for ?object=)")
+async def objects(pipeline: Pipeline) -> dict:
+    det = pipeline.object_detector
+    return {"detector": det.alias if det else None, "detector_version": det.version if det else None,
+            "classes": list(pipeline.object_classes), "rules": list(RULES)}
+
+
+@open_routes.get("/", response_class=HTMLResponse, include_in_schema=False)
+async def index(request: Request) -> HTMLResponse:
+    return HTMLResponse(request.app.state.page)
+
+
+@open_routes.get("/v2", summary="Server metadata")
+async def server_metadata(pipeline: Pipeline) -> dict:
+    return {"name": "grasp-service", "version": __version__, "extensions": [],
+            "models": sorted(pipeline.engine.models)}
+
+
+@open_routes.get("/v2/health/live", summary="Live: the process answers")
+async def live() -> dict:
+    return {"live": True}
+
+
+@open_routes.get("/v2/health/ready", summary="Ready: models loaded and warm, not draining (503 otherwise)")
+async def ready(pipeline: Pipeline) -> JSONResponse:
+    return JSONResponse({"ready": pipeline.ready}, status_code=200 if pipeline.ready else 503)
+
+
+@open_routes.get("/v2/models/{name}", summary="Model metadata (name or alias)")
+async def model_meta(pipeline: Pipeline, name: str) -> dict:
+    return model_metadata(_model(pipeline, name))
+
+
+@open_routes.get("/v2/models/{name}/ready", summary="Model ready (503 otherwise)")
+async def model_ready(pipeline: Pipeline, name: str) -> JSONResponse:
+    info = _model(pipeline, name)
+    return JSONResponse({"name": info.name, "ready": pipeline.ready},
+                        status_code=200 if pipeline.ready else 503)
+
+
+@open_routes.get("/metrics", include_in_schema=False)
+async def prometheus(request: Request) -> Response:
+    return Response(generate_latest(request.app.state.metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
+
+# ---------------------------------------------------------------- the app
+
+
+def create_app(pipeline: RequestPipeline, metrics: Metrics, tokens: Tokens | None = None) -> FastAPI:
+    """The FastAPI app over a started (or starting) pipeline; ``tokens``: ``/grasps*`` need one."""
     app = FastAPI(title="Grasp detection service", version=__version__,
                   description="Parallel-jaw grasp detection over ONNX models (Bergamini et al. 2020).")
+    app.state.pipeline = pipeline
+    app.state.metrics = metrics
+    app.state.tokens = tokens
+    app.state.page = PAGE.read_text(encoding="utf-8")
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
-    page = PAGE.read_text(encoding="utf-8")
-
-    @app.exception_handler(ServiceError)
-    async def _service_error(_: Request, err: ServiceError) -> JSONResponse:
-        metrics.rejections.labels(err.kind.value).inc()
-        return _error_response(err)
-
-    @app.exception_handler(RequestValidationError)
-    async def _validation_error(_: Request, err: RequestValidationError) -> JSONResponse:
-        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
-        return await _service_error(_, ServiceError(ErrorKind.INVALID_ARGUMENT, problems))
-
-    # Declared for the OpenAPI page (its Authorize button); the check reads the raw header itself.
-    bearer = HTTPBearer(auto_error=False, description="an access token (when the service has tokens on)")
-
-    async def require_token(request: Request, _: Annotated[object, Security(bearer)] = None) -> None:
-        check_token(tokens, request.headers.getlist(AUTHORIZATION))
-
-    guarded = [Depends(require_token)] if tokens is not None else []
-
-    async def detect(request: Request, model: str | None, top_k: int | None, min_score: float | None,
-                     scale: float | None, deadline_ms: float | None) -> Detection:
-        started = time.monotonic()
-        params = detector.params(model, top_k, min_score, scale)
-        deadline = detector.deadline(started, deadline_ms)
-        with detector.admit(params):
-            data = await read_image(request, settings.max_body_bytes)
-            return await detector.detect(data, params, deadline, started)
-
-    async def detect_object(request: Request, model: str | None, top_k: int | None, min_score: float | None,
-                            scale: float | None, deadline_ms: float | None, name: str,
-                            rule: str | None) -> ObjectDetection:
-        started = time.monotonic()
-        params = detector.params(model, top_k, min_score, scale)
-        det_info, rule = detector.object_request(name, rule)
-        deadline = detector.deadline(started, deadline_ms)
-        with detector.admit_object(params, det_info):
-            data = await read_image(request, settings.max_body_bytes)
-            return await detector.detect_object(data, params, name, rule, deadline, started)
-
-    @app.post("/grasps", openapi_extra={"requestBody": IMAGE_BODY}, dependencies=guarded,
-              summary="Ranked grasps of one image, in its pixels (optionally only on a named object)")
-    async def grasps(request: Request, model: ModelQ = None, top_k: TopKQ = None, min_score: MinScoreQ = None,
-                     scale: ScaleQ = None, deadline_ms: DeadlineH = None, object: ObjectQ = None,  # noqa: A002
-                     rule: RuleQ = None) -> dict:
-        if object is not None:
-            return (await detect_object(request, model, top_k, min_score, scale, deadline_ms, object,
-                                        rule)).to_json()
-        if rule is not None:
-            raise ServiceError(ErrorKind.INVALID_ARGUMENT, "rule applies to object requests (?object=NAME)")
-        return (await detect(request, model, top_k, min_score, scale, deadline_ms)).to_json()
-
-    @app.get("/objects", summary="Object classes the loaded detector finds (for ?object=)")
-    async def objects() -> dict:
-        det = detector.object_detector
-        return {"detector": det.alias if det else None, "detector_version": det.version if det else None,
-                "classes": list(detector.object_classes), "rules": list(RULES)}
-
-    @app.post("/grasps/render", openapi_extra={"requestBody": IMAGE_BODY}, response_class=Response,
-              dependencies=guarded,
-              responses={200: {"content": {"image/png": {}}}},
-              summary="The image with its grasps drawn (PNG)")
-    async def grasps_render(request: Request, model: ModelQ = None, top_k: TopKQ = None,
-                            min_score: MinScoreQ = None, scale: ScaleQ = None,
-                            deadline_ms: DeadlineH = None) -> Response:
-        det = await detect(request, model, top_k, min_score, scale, deadline_ms)
-        png = await detector.run_in_pool(render_png, det.frame, det.rects)
-        return Response(png, media_type="image/png")
-
-    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
-    async def index() -> HTMLResponse:
-        return HTMLResponse(page)
-
-    @app.get("/v2", summary="Server metadata")
-    async def server_metadata() -> dict:
-        return {"name": "grasp-service", "version": __version__, "extensions": [],
-                "models": sorted(detector.engine.models)}
-
-    @app.get("/v2/health/live", summary="Live: the process answers")
-    async def live() -> dict:
-        return {"live": True}
-
-    @app.get("/v2/health/ready", summary="Ready: models loaded and warm, not draining (503 otherwise)")
-    async def ready() -> JSONResponse:
-        return JSONResponse({"ready": detector.ready}, status_code=200 if detector.ready else 503)
-
-    @app.get("/v2/models/{name}", summary="Model metadata (name or alias)")
-    async def model_meta(name: str) -> dict:
-        return model_metadata(_model(name))
-
-    @app.get("/v2/models/{name}/ready", summary="Model ready (503 otherwise)")
-    async def model_ready(name: str) -> JSONResponse:
-        info = _model(name)
-        return JSONResponse({"name": info.name, "ready": detector.ready},
-                            status_code=200 if detector.ready else 503)
-
-    @app.get("/metrics", include_in_schema=False)
-    async def prometheus() -> Response:
-        return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
-
-    def _model(name: str) -> ModelInfo:
-        try:
-            return detector.engine.runner(name).info
-        except ServiceError:
-            raise ServiceError(ErrorKind.NOT_FOUND, f"no model {name!r}; loaded: "
-                               f"{sorted(detector.engine.models)}") from None
-
+    app.add_exception_handler(ServiceError, _service_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.include_router(detection_routes, dependencies=[Depends(require_token)] if tokens is not None else [])
+    app.include_router(open_routes)
     return app

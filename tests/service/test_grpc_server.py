@@ -174,10 +174,10 @@ def test_unavailable_while_draining(slow_models_dir):
         health = health_pb2_grpc.HealthStub(channel)
         frame = grasp_pb2.Frame(image=encode(camera_frame()))
         busy = [stub.Detect.future(frame, timeout=RPC_TIMEOUT_S) for _ in range(5)]
-        wait_until(lambda: run.service.detector.in_flight >= 2, "requests in flight")
-        admitted = run.service.detector.in_flight
+        wait_until(lambda: run.service.pipeline.in_flight >= 2, "requests in flight")
+        admitted = run.service.pipeline.in_flight
         run.service.request_stop()
-        wait_until(lambda: run.service.detector.draining, "draining")
+        wait_until(lambda: run.service.pipeline.draining, "draining")
         with pytest.raises(grpc.RpcError) as info:
             stub.Detect(frame, timeout=RPC_TIMEOUT_S)
         assert info.value.code() == grpc.StatusCode.UNAVAILABLE

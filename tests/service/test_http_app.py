@@ -240,7 +240,7 @@ def test_server_keeps_serving_and_leaks_nothing_after_bad_input(lim, limited):
     r = _post(lim, _jpeg())
     assert r.status_code == 200
     assert limited.metric("grasp_in_flight_requests") == 0
-    assert limited.service.detector.in_flight == 0
+    assert limited.service.pipeline.in_flight == 0
     for runner in limited.service.engine.runners.values():
         assert limited.metric("grasp_queue_depth", model=runner.info.name) == 0
         assert runner.admitted == 0
@@ -375,11 +375,11 @@ def test_draining_refuses_new_work_and_finishes_in_flight(slow_models_dir):
     with running(make_settings(slow_models_dir, sessions=1, queue_size=8)) as run:
         async def scenario() -> tuple[list[httpx.Response], httpx.Response, httpx.Response]:
             in_flight = asyncio.ensure_future(_burst(run.url, 5))
-            await wait_until_async(lambda: run.service.detector.in_flight >= 2, "requests in flight")
-            admitted.append(run.service.detector.in_flight)
+            await wait_until_async(lambda: run.service.pipeline.in_flight >= 2, "requests in flight")
+            admitted.append(run.service.pipeline.in_flight)
             run.service.request_stop()
             async with httpx.AsyncClient(base_url=run.url, timeout=10) as c:
-                await wait_until_async(lambda: run.service.detector.draining, "draining")
+                await wait_until_async(lambda: run.service.pipeline.draining, "draining")
                 ready = await c.get("/v2/health/ready")
                 refused = await c.post("/grasps", content=_jpeg(), headers={"Content-Type": "image/jpeg"})
             return await in_flight, ready, refused

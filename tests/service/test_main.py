@@ -18,9 +18,9 @@ import httpx
 import pytest
 from service_testlib import camera_frame, encode, wait_ready, wait_until
 
-SERVICE_MODULES = ["service", "service.__main__", "service.app", "service.detector", "service.engine",
-                   "service.errors", "service.grpc_server", "service.http_app", "service.images",
-                   "service.metrics", "service.render", "service.settings"]
+SERVICE_MODULES = ["service", "service.__main__", "service.app", "service.engine", "service.errors",
+                   "service.grpc_server", "service.http_app", "service.images", "service.metrics",
+                   "service.pipeline", "service.render", "service.results", "service.settings"]
 LISTENING = re.compile(r"listening: HTTP on http://([\d.]+):(\d+) .* gRPC on ([\d.]+):(\d+)")
 START_S = 60.0
 IN_FLIGHT = re.compile(r"^grasp_in_flight_requests ([\d.]+)$", re.MULTILINE)

@@ -1,9 +1,12 @@
-"""One detection request from bytes to ranked grasps, shared by the HTTP and gRPC front ends.
+"""The request pipeline: one detection request from its parameters to a result, for both front ends.
 
-decode + frame to network input (decode thread pool) -> engine queue and
-session -> ``rank_grasps`` + ``Framing.to_frame`` (in the engine's worker).
-The event loop only awaits.  Deadlines are checked before each stage; the
-engine drops expired jobs before compute.
+:meth:`RequestPipeline.handle` is the one sequence the HTTP and gRPC front ends call:
+validate the parameters (and the object request) -> deadline -> admission -> read the image ->
+decode + frame to network input (decode thread pool) -> engine queue and session ->
+``rank_grasps`` + ``Framing.to_frame`` (in the engine's worker) -> the result
+(``service.results``).  The event loop only awaits.  Deadlines are checked before each
+stage; the engine drops expired jobs before compute.  Access tokens are checked before
+this, by the front end (``service.security``: HTTP dependency, gRPC interceptor).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import asyncio
 import contextlib
 import io
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
@@ -23,18 +26,23 @@ from PIL import Image
 
 from grasp.framing import Framing, frame_to_input
 from grasp.objdet_post import DEFAULT_CONF, Letterbox, ObjectBoxes, decode_outputs, letterbox
-from grasp.objects import DEFAULT_RULE, RULES, ObjectQuery, UnknownObjectError, select_object_grasps
-from grasp.postprocess import grasps_to_json, rank_grasps
+from grasp.objects import DEFAULT_RULE, RULES, UnknownObjectError, select_object_grasps
+from grasp.postprocess import rank_grasps
 from service.engine import DETECTOR, Engine, ModelInfo, RunStats
 from service.errors import ErrorKind, ServiceError
 from service.images import decode_image
 from service.metrics import Metrics
+from service.results import Detection, ObjectDetection, Timing
 from service.settings import Settings
 
 MS = 1000.0
 T = TypeVar("T")
 MAX_SCALE = 16.0  # network px per frame px; beyond this a request is surely a mistake
 WARMUP_WIDTH, WARMUP_HEIGHT = 640, 480  # a camera frame
+RULE_WITHOUT_OBJECT = ("rule {rule!r} applies to object requests only (HTTP ?object=NAME, gRPC "
+                       "Frame.object)")
+
+ImageReader = Callable[[], Awaitable[bytes]]
 
 
 def synthetic_jpeg(width: int, height: int, seed: int = 0) -> bytes:
@@ -43,6 +51,19 @@ def synthetic_jpeg(width: int, height: int, seed: int = 0) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(rgb).save(buf, format="JPEG")
     return buf.getvalue()
+
+
+@dataclass(frozen=True)
+class GraspRequest:
+    """What one request asks for, as a front end received it; None means the default."""
+
+    model: str | None = None
+    top_k: int | None = None
+    min_score: float | None = None
+    scale: float | None = None
+    deadline_ms: float | None = None  # the client's budget (HTTP X-Deadline-Ms, gRPC deadline)
+    object: str | None = None
+    rule: str | None = None
 
 
 @dataclass(frozen=True)
@@ -56,72 +77,17 @@ class Params:
 
 
 @dataclass(frozen=True)
-class Timing:
-    """Milliseconds per stage; ``decode`` includes framing the network input."""
+class ObjectRequest:
+    """A validated object request: the detector serving it, the class and the rule."""
 
-    decode: float
-    queue: float
-    inference: float
-    postprocess: float
-    total: float
-
-
-@dataclass(frozen=True)
-class Detection:
-    """Ranked grasps in frame pixels: rects (N, 5), scores (N,), best first."""
-
-    model: ModelInfo
-    width: int
-    height: int
-    rects: np.ndarray
-    scores: np.ndarray
-    timing: Timing
-    frame: np.ndarray  # the decoded RGB frame (H, W, 3), for rendering
-
-    def to_json(self) -> dict:
-        """The ``POST /grasps`` response body."""
-        return {
-            "model": self.model.alias,
-            "model_version": self.model.version,
-            "image": {"width": self.width, "height": self.height},
-            "grasps": grasps_to_json(self.rects, self.scores),
-            "timing_ms": {k: round(v, 3) for k, v in vars(self.timing).items()},
-        }
-
-
-@dataclass(frozen=True)
-class ObjectDetection:
-    """Grasps on the detected instances of the requested object (``POST /grasps?object=``)."""
-
-    grasps: Detection  # all ranked grasps of the frame (the candidates)
     detector: ModelInfo
-    query: ObjectQuery
-    top_k: int
-    detect_ms: float
-
-    def to_json(self) -> dict:
-        """The response body: ``found``, ``objects`` (instances by confidence), grasps tagged with their object."""
-        body = self.grasps.to_json()
-        q = self.query.to_json()
-        per_instance: dict[int, int] = {}
-        grasps = []
-        for g in q["grasps"]:  # at most top_k grasps per instance, in rule order
-            key = id(g["object"])
-            if per_instance.get(key, 0) < self.top_k:
-                per_instance[key] = per_instance.get(key, 0) + 1
-                grasps.append(g)
-        body.update({
-            "object": q["object"], "found": q["found"], "rule": q["rule"], "message": q["message"],
-            "objects": q["objects"], "grasps": grasps, "detector": self.detector.alias,
-            "detector_version": self.detector.version,
-        })
-        body["timing_ms"]["detect_objects"] = round(self.detect_ms, 3)
-        return body
+    name: str
+    rule: str
 
 
 @dataclass(frozen=True)
 class _Decoded:
-    detections: ObjectBoxes
+    boxes: ObjectBoxes
     stats: RunStats
     seconds: float
 
@@ -135,15 +101,17 @@ class _Prepared:
 
 
 @dataclass(frozen=True)
-class _Ranked:
+class _RankedInFrame:
+    """The engine worker's result: ranked grasps already in frame pixels, with the run's stats."""
+
     rects: np.ndarray
     scores: np.ndarray
     stats: RunStats
     seconds: float
 
 
-class Detector:
-    """Validation, admission, deadlines and the stages of a request."""
+class RequestPipeline:
+    """Validation, admission, deadlines and the stages of a request, over one engine."""
 
     def __init__(self, engine: Engine, settings: Settings, metrics: Metrics) -> None:
         self.engine = engine
@@ -163,6 +131,24 @@ class Detector:
         """Admitted requests not yet answered, over all models."""
         return sum(r.admitted for r in self.engine.runners.values())
 
+    # --- the one entry point ---
+    async def handle(self, request: GraspRequest, read: ImageReader,
+                     started: float) -> Detection | ObjectDetection:
+        """Serve one request: parameters -> deadline -> admission -> ``read()`` the image -> detect.
+
+        ``started``: ``time.monotonic()`` when the request arrived (the deadline and ``timing.total``
+        count from it).  Errors are :class:`ServiceError`; the front end reports them.
+        """
+        params = self.params(request.model, request.top_k, request.min_score, request.scale)
+        obj = self.object_request(request.object, request.rule)
+        deadline = self.deadline(started, request.deadline_ms)
+        with self.admit(params, obj):
+            data = await read()
+            if obj is None:
+                return await self.detect(data, params, deadline, started)
+            return await self.detect_object(data, params, obj, deadline, started)
+
+    # --- validation ---
     def params(self, model: str | None, top_k: int | None, min_score: float | None,
                scale: float | None) -> Params:
         """Validate request parameters (INVALID_ARGUMENT naming the bad one); None means the default."""
@@ -183,6 +169,24 @@ class Detector:
             raise ServiceError(ErrorKind.INVALID_ARGUMENT, f"scale must be in (0, {MAX_SCALE}], got {scale}")
         return Params(info, top_k, min_score, scale)
 
+    def object_request(self, name: str | None, rule: str | None) -> ObjectRequest | None:
+        """Validate ``object`` and ``rule`` (INVALID_ARGUMENT naming the problem) before any work;
+        None for a plain request (a rule without an object is an error)."""
+        if name is None:
+            if rule is not None:
+                raise ServiceError(ErrorKind.INVALID_ARGUMENT, RULE_WITHOUT_OBJECT.format(rule=rule))
+            return None
+        det = self.object_detector
+        if det is None:
+            raise ServiceError(ErrorKind.INVALID_ARGUMENT, "no object detector is loaded (put one, e.g. "
+                               "objdet.onnx or an Ultralytics YOLO export, in the models folder)")
+        rule = rule or DEFAULT_RULE
+        if rule not in RULES:
+            raise ServiceError(ErrorKind.INVALID_ARGUMENT, f"rule must be one of {list(RULES)}, got {rule!r}")
+        if name not in self.object_classes:
+            raise ServiceError(ErrorKind.INVALID_ARGUMENT, str(UnknownObjectError(name, self.object_classes)))
+        return ObjectRequest(det, name, rule)
+
     def deadline(self, started: float, budget_ms: float | None) -> float:
         """Absolute ``time.monotonic()`` deadline: the client's budget, capped by the request timeout."""
         budget = self.settings.request_timeout_ms if budget_ms is None else budget_ms
@@ -191,14 +195,19 @@ class Detector:
         return started + min(budget, self.settings.request_timeout_ms) / MS
 
     @contextlib.contextmanager
-    def admit(self, params: Params) -> Iterator[None]:
-        """Admit one request (NOT_READY while loading or draining, QUEUE_FULL at capacity)."""
+    def admit(self, params: Params, obj: ObjectRequest | None = None) -> Iterator[None]:
+        """Admit one request (NOT_READY while loading or draining, QUEUE_FULL at capacity): in the grasp
+        model's pipeline and, for an object request, the detector's too."""
         if not self.ready:
             raise ServiceError(ErrorKind.NOT_READY, "draining: the server is shutting down" if self.draining
                                else "not ready: the models are loading", retry_after_s=1)
-        with self.engine.runner(params.model.name).admit():
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(self.engine.runner(params.model.name).admit())
+            if obj is not None:
+                stack.enter_context(self.engine.runner(obj.detector.name).admit())
             yield
 
+    # --- plain requests ---
     def _prepare(self, data: bytes, params: Params) -> _Prepared:
         t0 = time.monotonic()
         frame = decode_image(data, self.settings.max_pixels)
@@ -207,11 +216,11 @@ class Detector:
 
     @staticmethod
     def _rank(params: Params, framing: Framing, rects: np.ndarray, scores: np.ndarray,
-              stats: RunStats) -> _Ranked:
+              stats: RunStats) -> _RankedInFrame:
         """Runs in the engine's worker: NMS in network pixels, then back to frame pixels."""
         t0 = time.monotonic()
         ranked = rank_grasps(rects, scores, top_k=params.top_k, min_score=params.min_score)
-        return _Ranked(framing.to_frame(ranked.rects), ranked.scores, stats, time.monotonic() - t0)
+        return _RankedInFrame(framing.to_frame(ranked.rects), ranked.scores, stats, time.monotonic() - t0)
 
     @staticmethod
     def _check(deadline: float, stage: str) -> None:
@@ -227,7 +236,7 @@ class Detector:
         future = runner.submit(prep.net, deadline, partial(self._rank, params, prep.framing))
         try:
             async with asyncio.timeout(deadline - time.monotonic()):
-                ranked: _Ranked = await asyncio.wrap_future(future)
+                ranked: _RankedInFrame = await asyncio.wrap_future(future)
         except TimeoutError:
             raise ServiceError(ErrorKind.DEADLINE_EXCEEDED, "deadline passed during inference") from None
         name = params.model.name
@@ -249,8 +258,9 @@ class Detector:
         if self.engine.detectors and self.engine.grasp_models:
             started = time.monotonic()
             params = self.params(None, None, None, None)
-            await self.detect_object(data, params, self.object_classes[0], DEFAULT_RULE,
-                                     self.deadline(started, None), started)
+            obj = self.object_request(self.object_classes[0], None)
+            assert obj is not None
+            await self.detect_object(data, params, obj, self.deadline(started, None), started)
         self.warm = True
 
     # --- object-conditioned grasping ---
@@ -263,25 +273,6 @@ class Detector:
     def object_classes(self) -> tuple[str, ...]:
         det = self.object_detector
         return det.detector.classes if det is not None and det.detector is not None else ()
-
-    def object_request(self, name: str, rule: str | None) -> tuple[ModelInfo, str]:
-        """Validate ``object`` and ``rule`` (INVALID_ARGUMENT naming the problem) before any work."""
-        det = self.object_detector
-        if det is None:
-            raise ServiceError(ErrorKind.INVALID_ARGUMENT, "no object detector is loaded (put one, e.g. "
-                               "objdet.onnx or an Ultralytics YOLO export, in the models folder)")
-        rule = rule or DEFAULT_RULE
-        if rule not in RULES:
-            raise ServiceError(ErrorKind.INVALID_ARGUMENT, f"rule must be one of {list(RULES)}, got {rule!r}")
-        if name not in self.object_classes:
-            raise ServiceError(ErrorKind.INVALID_ARGUMENT, str(UnknownObjectError(name, self.object_classes)))
-        return det, rule
-
-    @contextlib.contextmanager
-    def admit_object(self, params: Params, detector: ModelInfo) -> Iterator[None]:
-        """Admit one object request: in the grasp model's and the detector's pipelines."""
-        with self.admit(params), self.engine.runner(detector.name).admit():
-            yield
 
     def _prepare_object(self, data: bytes, params: Params, size: int) -> tuple[_Prepared, np.ndarray, Letterbox]:
         prep = self._prepare(data, params)
@@ -296,14 +287,15 @@ class Detector:
         t0 = time.monotonic()
         assert info.detector is not None
         names = info.output_names
-        dets = decode_outputs({n: o[None] for n, o in zip(names, outs, strict=True)}, info.detector,
-                              conf=DEFAULT_CONF).mapped(lb)
-        return _Decoded(dets, stats, time.monotonic() - t0)
+        boxes = decode_outputs({n: o[None] for n, o in zip(names, outs, strict=True)}, info.detector,
+                               conf=DEFAULT_CONF).mapped(lb)
+        return _Decoded(boxes, stats, time.monotonic() - t0)
 
-    async def detect_object(self, data: bytes, params: Params, name: str, rule: str, deadline: float,
+    async def detect_object(self, data: bytes, params: Params, obj: ObjectRequest, deadline: float,
                             started: float) -> ObjectDetection:
-        """Grasps and objects of one image (both networks queued at once), then the grasps on ``name``."""
-        det_info, rule = self.object_request(name, rule)
+        """Grasps and objects of one image (both networks queued at once), then the grasps on the object
+        (call inside :meth:`admit` with ``obj``; ``obj`` comes from :meth:`object_request`)."""
+        det_info = obj.detector
         self._check(deadline, "decoding")
         prep, img, lb = await self.run_in_pool(self._prepare_object, data, params, det_info.input_size)
         self._check(deadline, "inference")
@@ -318,13 +310,13 @@ class Detector:
         except TimeoutError:
             raise ServiceError(ErrorKind.DEADLINE_EXCEEDED, "deadline passed during inference") from None
         t0 = time.monotonic()
-        query = select_object_grasps(decoded.detections, ranked.rects, ranked.scores, name, rule)
+        query = select_object_grasps(decoded.boxes, ranked.rects, ranked.scores, obj.name, obj.rule)
         select_s = time.monotonic() - t0
         gname = params.model.name
         self.metrics.stage_seconds.labels("decode", gname).observe(prep.seconds)
         self.metrics.stage_seconds.labels("postprocess", gname).observe(ranked.seconds)
         self.metrics.stage_seconds.labels("postprocess", det_info.name).observe(decoded.seconds + select_s)
-        self.metrics.object_requests.labels(name, str(query.found).lower()).inc()
+        self.metrics.object_requests.labels(obj.name, str(query.found).lower()).inc()
         timing = Timing(decode=prep.seconds * MS, queue=max(ranked.stats.queue_s, decoded.stats.queue_s) * MS,
                         inference=max(ranked.stats.inference_s, decoded.stats.inference_s) * MS,
                         postprocess=(ranked.seconds + decoded.seconds + select_s) * MS,
@@ -332,8 +324,9 @@ class Detector:
         h, w = prep.frame.shape[:2]
         grasps = Detection(params.model, w, h, ranked.rects, ranked.scores, timing, prep.frame)
         detect_ms = (decoded.stats.queue_s + decoded.stats.inference_s + decoded.seconds) * MS
-        return ObjectDetection(grasps, det_info, query, params.top_k, detect_ms)
+        return ObjectDetection(grasps, det_info, query.limited(params.top_k), detect_ms)
 
+    # --- the process around requests ---
     async def run_in_pool(self, fn: Callable[..., T], *args: Any) -> T:
         """Run CPU work (decoding, drawing) on the decode threads, off the event loop."""
         return await asyncio.get_running_loop().run_in_executor(self._pool, fn, *args)
