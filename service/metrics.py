@@ -1,12 +1,14 @@
 """Prometheus metrics of one service instance (its own registry, served at ``/metrics``).
 
 Names carry base units (``_seconds``) and counters end in ``_total``.  Latency
-buckets are fine below 50 ms, where a real-time service lives.
+buckets are fine below 50 ms, where a real-time service lives.  No ``*_created``
+series: prometheus_client's creation timestamps would double the series count for
+nothing (Prometheus does not use them), so :class:`Metrics` turns them off.
 """
 
 from __future__ import annotations
 
-from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info, disable_created_metrics
 
 from service.errors import ErrorKind
 
@@ -22,6 +24,8 @@ class Metrics:
     """All service metrics, registered in ``self.registry``."""
 
     def __init__(self) -> None:
+        # prometheus_client has no per-registry switch: this is process-wide (the service owns its process).
+        disable_created_metrics()
         r = self.registry = CollectorRegistry()
         self.request_seconds = Histogram(
             "grasp_request_duration_seconds", "Request latency by protocol, route and status",

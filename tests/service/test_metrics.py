@@ -77,3 +77,14 @@ def test_metrics_move_with_traffic(http, svc):
     info = svc.service.engine.runner("multi").info
     assert any(name == "grasp_model_info" and ("model", "multigrasp") in labels and
                ("version", info.version) in labels for name, labels in after)
+
+
+def test_no_created_series(http):
+    """prometheus_client's ``*_created`` timestamps would double the series count for nothing."""
+    data = encode(camera_frame())
+    assert http.post("/grasps", content=data, headers={"Content-Type": "image/jpeg"}).status_code == 200
+    text = http.get("/metrics").text
+    names = {s.name for f in text_string_to_metric_families(text) for s in f.samples}
+    assert "grasp_request_duration_seconds_count" in names and "grasp_rejections_total" in names
+    assert not [n for n in names if n.endswith("_created")], sorted(n for n in names if n.endswith("_created"))
+    assert "_created" not in text
