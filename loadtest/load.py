@@ -13,6 +13,8 @@ One command runs a plan of phases against a running service (``--http URL``,
 * **closed loop** at each concurrency of ``--concurrency``: that many HTTP
   clients, or that many gRPC streams, each sending its next request when the
   previous one is answered (the intended send time is then the actual one).
+  An HTTP client answered 429 waits what ``Retry-After`` asks, with capped,
+  jittered exponential backoff (``rawhttp.Backoff``), before its next request.
 
 Each phase has ``--warmup`` seconds whose requests are sent but not counted, then
 ``--duration`` measured seconds.  Per phase the report holds throughput, latency
@@ -39,6 +41,7 @@ import asyncio
 import json
 import os
 import platform
+import random
 import time
 from collections import Counter
 from collections.abc import Awaitable, Callable
@@ -50,6 +53,7 @@ import httpx
 import numpy as np
 from bench import FRAME_H, FRAME_W, Server, camera_frames, percentiles
 from prometheus_client.parser import text_string_to_metric_families
+from rawhttp import Backoff
 
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 
@@ -138,9 +142,11 @@ async def _sleep_until(t: float) -> None:
 
 
 async def _http_one(client: httpx.AsyncClient, req: Request, image: bytes, intended: float,
-                    rec: Recorder) -> None:
+                    rec: Recorder) -> httpx.Response | None:
+    """One POST /grasps, recorded; the response (None when there was none)."""
     sent = time.perf_counter()
     server_s = None
+    r = None
     try:
         r = await client.post("/grasps", content=image, params=req.http_params(),
                               headers={"Content-Type": "image/jpeg"})
@@ -151,6 +157,7 @@ async def _http_one(client: httpx.AsyncClient, req: Request, image: bytes, inten
     except httpx.HTTPError as e:
         outcome = type(e).__name__
     rec.record(intended, sent, time.perf_counter(), outcome, server_s)
+    return r
 
 
 def _http_client(url: str) -> httpx.AsyncClient:
@@ -175,7 +182,8 @@ async def http_open(url: str, req: Request, frames: list[bytes], rate: float, wa
 
 async def http_closed(url: str, req: Request, frames: list[bytes], concurrency: int, warmup: float,
                       duration: float) -> tuple[Recorder, dict]:
-    """``concurrency`` clients, each posting its next image when the previous one is answered."""
+    """``concurrency`` clients, each posting its next image when the previous one is answered (after a
+    429, when its ``Retry-After`` and the backoff say)."""
     async with _http_client(url) as client:
         start = time.perf_counter()
         rec = Recorder(start + warmup)
@@ -183,9 +191,14 @@ async def http_closed(url: str, req: Request, frames: list[bytes], concurrency: 
 
         async def worker(k: int) -> None:
             i = k
+            backoff = Backoff(rng=random.Random(k))
             while (now := time.perf_counter()) < end:
-                await _http_one(client, req, frames[i % len(frames)], now, rec)
+                r = await _http_one(client, req, frames[i % len(frames)], now, rec)
                 i += concurrency
+                wait = backoff.after(r.status_code if r is not None else None,
+                                     r.headers.get("retry-after") if r is not None else None)
+                if wait:
+                    await asyncio.sleep(min(wait, max(0.0, end - time.perf_counter())))
 
         await asyncio.gather(*(worker(k) for k in range(concurrency)))
     return rec, {}

@@ -5,18 +5,68 @@ same two cores; in an open-loop run at 200 requests/s it fell a second behind it
 This client does only what a benchmark needs (Content-Length bodies, keep-alive, optional TLS and
 fixed extra headers such as ``Authorization``, no redirects, no chunked encoding), like ``wrk`` does,
 so the load generator stays out of the figures.
+
+:class:`Backoff` is the load generators' answer to ``429 Too Many Requests``: wait what the server's
+``Retry-After`` asks (at least a capped exponential step, plus jitter so clients do not all come back at
+once), never more than ``cap_s``.
 """
 
 from __future__ import annotations
 
 import asyncio
+import random
 import ssl
+import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from email.utils import parsedate_to_datetime
 from urllib.parse import urlsplit
 
 HEADER_END = b"\r\n\r\n"
 MAX_HEADER_BYTES = 64 * 1024
+TOO_MANY_REQUESTS = 429
+BACKOFF_BASE_S = 0.05  # first wait after a 429 without Retry-After
+BACKOFF_CAP_S = 5.0  # no wait is longer, whatever Retry-After says
+BACKOFF_JITTER = 0.2  # each wait is stretched by up to this fraction, at random
+
+
+def retry_after_s(value: str | None, now: float | None = None) -> float | None:
+    """Seconds a ``Retry-After`` value asks for (delta-seconds or an HTTP-date); None when absent or unreadable."""
+    if value is None or not value.strip():
+        return None
+    value = value.strip()
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    try:
+        when = parsedate_to_datetime(value).timestamp()
+    except (TypeError, ValueError):
+        return None
+    return max(0.0, when - (time.time() if now is None else now))
+
+
+@dataclass
+class Backoff:
+    """Waits of one client after consecutive 429s: ``Retry-After`` honoured, at least ``base_s * 2**n``,
+    stretched by up to ``jitter``, capped at ``cap_s``.  Any other answer resets it (no wait)."""
+
+    base_s: float = BACKOFF_BASE_S
+    cap_s: float = BACKOFF_CAP_S
+    jitter: float = BACKOFF_JITTER
+    rng: random.Random = field(default_factory=random.Random)
+    failures: int = 0
+
+    def after(self, status: int | None, retry_after: str | None = None) -> float:
+        """Seconds to wait before this client's next request, given the last answer's status (None: no
+        answer) and its ``Retry-After`` header."""
+        if status != TOO_MANY_REQUESTS:
+            self.failures = 0
+            return 0.0
+        step = self.base_s * 2 ** self.failures
+        self.failures += 1
+        wait = max(step, retry_after_s(retry_after) or 0.0) * (1 + self.rng.uniform(0, self.jitter))
+        return min(self.cap_s, wait)
 
 
 class ProtocolError(Exception):

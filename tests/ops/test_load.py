@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
@@ -101,3 +104,72 @@ def test_bad_arguments_are_refused(tmp_path: Path) -> None:
     assert done.returncode == 2 and "--start-service" in done.stderr
     done = run_load("--http", "http://127.0.0.1:9", "--rates", "0", cwd=tmp_path)
     assert done.returncode == 2 and "positive" in done.stderr
+
+
+# ---------------------------------------------------------------- 429 + Retry-After
+
+REFUSED = 4  # the first POSTs the busy server refuses, one per closed-loop client
+RETRY_AFTER_S = 1
+
+
+class _BusyServer(ThreadingHTTPServer):
+    """A real HTTP server that answers the first REFUSED ``POST /grasps`` with 429 + ``Retry-After`` and
+    every later one with 200; it notes when each POST arrived."""
+
+    def __init__(self) -> None:
+        super().__init__(("127.0.0.1", 0), _BusyHandler)
+        self.arrivals: list[float] = []
+        self.lock = threading.Lock()
+
+
+class _BusyHandler(BaseHTTPRequestHandler):
+    protocol_version = "HTTP/1.1"
+    server: _BusyServer
+
+    def _reply(self, status: int, body: dict | None, headers: dict[str, str] | None = None) -> None:
+        data = json.dumps(body).encode() if body is not None else b""
+        self.send_response(status)
+        for k, v in {"Content-Type": "application/json", "Content-Length": str(len(data)), **(headers or {})}.items():
+            self.send_header(k, v)
+        self.end_headers()
+        self.wfile.write(data)
+
+    def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+        if self.path == "/v2":
+            self._reply(200, {"models": []})
+        else:
+            self._reply(404, None)
+
+    def do_POST(self) -> None:  # noqa: N802
+        self.rfile.read(int(self.headers["Content-Length"]))
+        with self.server.lock:
+            self.server.arrivals.append(time.perf_counter())
+            n = len(self.server.arrivals)
+        if n <= REFUSED:
+            self._reply(429, {"error": {"code": "queue_full", "message": "busy"}},
+                        {"Retry-After": str(RETRY_AFTER_S)})
+        else:
+            self._reply(200, {"timing_ms": {"total": 1.0}, "grasps": []})
+
+    def log_message(self, *args: object) -> None:
+        pass
+
+
+def test_closed_loop_clients_honour_retry_after(tmp_path: Path) -> None:
+    server = _BusyServer()
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        out = tmp_path / "busy.json"
+        done = run_load("--http", f"http://127.0.0.1:{server.server_address[1]}", "--protocols", "http",
+                        "--modes", "closed", "--concurrency", str(REFUSED), "--duration", "2.5", "--warmup", "0",
+                        "--out", str(out), cwd=tmp_path)
+        assert done.returncode == 0, done.stdout + done.stderr
+    finally:
+        server.shutdown()
+        server.server_close()
+    (phase,) = json.loads(out.read_text())["phases"]
+    assert phase["outcomes"]["http_429"] == REFUSED and phase["outcomes"]["ok"] > 0, phase["outcomes"]
+    arrivals = server.arrivals
+    # Every client was refused once; none came back before the Retry-After it was given had passed.
+    assert arrivals[REFUSED] - arrivals[0] >= RETRY_AFTER_S - 0.01, arrivals[: REFUSED + 1]
+    assert arrivals[REFUSED - 1] - arrivals[0] < RETRY_AFTER_S / 2  # the four first tries went at once

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import importlib.util
 import json
+import random
 import sys
 
 import httpx
@@ -115,3 +116,26 @@ def test_a_new_connection_closed_without_an_answer_is_an_error():
             return str(e.value)
 
     assert "without answering" in asyncio.run(scenario())
+
+
+@pytest.mark.parametrize(("value", "seconds"), [
+    ("2", 2.0), (" 0 ", 0.0), ("-3", 0.0), ("1.5", 1.5), (None, None), ("", None), ("soon", None),
+    ("Thu, 01 Jan 2026 00:00:10 GMT", 10.0),  # an HTTP-date, 10 s after "now" below
+])
+def test_retry_after_values(value, seconds):
+    now = 1767225600.0  # 2026-01-01T00:00:00Z
+    assert rawhttp.retry_after_s(value, now=now) == seconds
+
+
+def test_backoff_honours_retry_after_grows_and_is_capped():
+    b = rawhttp.Backoff(base_s=0.05, cap_s=5.0, jitter=0.2, rng=random.Random(0))
+    assert b.after(200) == 0.0
+    first = b.after(429, "1")
+    assert 1.0 <= first <= 1.2  # the server's Retry-After, stretched by at most the jitter
+    steps = [b.after(429) for _ in range(4)]  # no Retry-After: the exponential step from 0.05 s
+    for n, wait in enumerate(steps, start=1):
+        assert 0.05 * 2**n <= wait <= 0.05 * 2**n * 1.2
+    assert b.after(429, "3600") == 5.0  # capped
+    assert max(b.after(429) for _ in range(20)) == 5.0
+    assert b.after(None) == 0.0 and b.failures == 0  # any other answer resets it
+    assert 0.05 <= b.after(429) <= 0.06
