@@ -55,6 +55,7 @@ import numpy as np
 import rawhttp
 from PIL import Image
 from prometheus_client.parser import text_string_to_metric_families
+from reports import report_args
 
 from grasp.framing import DEFAULT_SCALE, frame_to_input
 from grasp.postprocess import rank_grasps
@@ -478,7 +479,7 @@ def run(args: Args) -> dict:
                                 "note": "client and server share the machine"},
                     "frames": {"size": [FRAME_W, FRAME_H], "jpeg_bytes_mean": int(np.mean([len(f) for f in frames])),
                                "source": "cornell crops scaled up" if CORNELL.is_dir() else "synthetic"},
-                    "args": {k: str(v) for k, v in vars(args).items()}}
+                    "args": report_args(args)}
     with tempfile.TemporaryDirectory() as tmp:
         models_dir, model = args.models, "multi"
         if args.baseline_checkpoint:

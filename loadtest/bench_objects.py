@@ -39,6 +39,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from reports import report_path
 from tqdm import tqdm
 
 from grasp.evaluation.detection import mean_average_precision
@@ -209,8 +210,8 @@ def run(args: argparse.Namespace) -> dict:
 
     summary = {
         "scenes": len(requests),
-        "detector": str(args.detector),
-        "grasp_model": str(args.grasp_model),
+        "detector": report_path(args.detector),
+        "grasp_model": report_path(args.grasp_model),
         "grasp_model_version": grasp.metadata.get("model_version"),
         "mode": "service" if args.url else "local",
         "rule": args.rule,

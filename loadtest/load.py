@@ -54,6 +54,7 @@ import numpy as np
 from bench import FRAME_H, FRAME_W, Server, camera_frames, percentiles
 from prometheus_client.parser import text_string_to_metric_families
 from rawhttp import Backoff
+from reports import report_args
 
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 
@@ -420,7 +421,7 @@ def run(args: argparse.Namespace) -> dict:
         report = {"machine": machine(), "target": {"http": url, "grpc": target, "models": models},
                   "frames": {"size": [FRAME_W, FRAME_H], "count": len(frames),
                              "jpeg_bytes_mean": int(np.mean([len(f) for f in frames]))},
-                  "args": {k: str(v) for k, v in vars(args).items()}, "phases": []}
+                  "args": report_args(args), "phases": []}
         for phase in plan(protocols, args.modes, args.rates, args.concurrency):
             print(f"{phase.label}: {args.warmup:g} s warm-up + {args.duration:g} s ...", flush=True)
             result = run_phase(phase, args, url, target, frames)

@@ -92,6 +92,11 @@ def test_closed_loop_keeps_the_concurrency_busy(report: dict, protocol: str) -> 
     assert p["client_send_lag"]["max_ms"] < 1.0  # closed loop: sent the moment it meant to
 
 
+def test_report_records_paths_relative_to_the_repository(report: dict) -> None:
+    assert report["args"]["models"] == "models"  # the default, REPO / "models", as a reader's checkout has it
+    assert report["args"]["out"] == str(Path(report["_png"]).with_suffix(".json"))  # outside the repository: as given
+
+
 def test_plot_is_written(report: dict) -> None:
     with Image.open(report["_png"]) as im:
         assert im.format == "PNG" and im.width > 500 and im.height > 500

@@ -1,0 +1,26 @@
+"""How the benchmark and load-test reports record paths: relative to the repository when inside it.
+
+A report committed under ``docs/`` must not carry this machine's absolute paths (a reader's checkout
+has none of them); a path outside the repository is kept as given.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def report_path(path: str | Path) -> str:
+    """``path`` relative to the repository root when it lies inside it, else as given."""
+    p = Path(path)
+    try:
+        return p.resolve().relative_to(REPO).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def report_args(args: argparse.Namespace | object) -> dict[str, str]:
+    """A run's arguments as strings for its report, paths made relative by :func:`report_path`."""
+    return {k: report_path(v) if isinstance(v, Path) else str(v) for k, v in vars(args).items()}
