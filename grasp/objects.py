@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grasp.objdet_post import Detections
+from grasp.objdet_post import ObjectBoxes
 from grasp.postprocess import grasps_to_json
 
 RULES = ("highest_score", "nearest_centroid")
@@ -115,6 +115,12 @@ class ObjectQuery:
             return f"{self.name} detected ({len(self.instances)}) but no grasp lies on it"
         return f"{self.name}: {len(self.instances)} detected"
 
+    def limited(self, per_instance: int) -> ObjectQuery:
+        """The same answer with at most ``per_instance`` grasps on each instance (the first in rule order)."""
+        k = per_instance
+        return ObjectQuery(self.name, self.rule, [
+            InstanceGrasps(g.instance, g.rects[:k], g.scores[:k], g.indices[:k]) for g in self.instances])
+
     def grasps_json(self) -> list[dict]:
         """Grasp records (``grasp.postprocess.grasps_to_json``) each tagged with ``"object"``."""
         out = []
@@ -162,7 +168,7 @@ def order_grasps(rects: np.ndarray, scores: np.ndarray, box: np.ndarray, rule: s
 
 
 def select_object_grasps(
-    detections: Detections,
+    detections: ObjectBoxes,
     rects: np.ndarray,
     scores: np.ndarray,
     name: str,
