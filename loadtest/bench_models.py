@@ -8,7 +8,9 @@ and images/s in three execution plans, measured side by side in one run:
   (``InferenceSession.run`` releases the GIL);
 * ``batch8``: one session with one thread per core, batch 8.
 
-Usage: python loadtest/bench_models.py [--models DIR] [--seconds 10] [--out report.json]
+Usage: python loadtest/bench_models.py [--models DIR|FILE.onnx ...] [--seconds 10] [--out report.json]
+(several ``--models``, e.g. the shipped folder and an older model file, are measured interleaved:
+every repeat runs every model and plan once, so machine noise hits them alike and ratios hold.)
 """
 
 from __future__ import annotations
@@ -70,32 +72,36 @@ def _complexity(meta: dict[str, str]) -> dict[str, float]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--models", type=Path, default=REPO / "models")
+    ap.add_argument("--models", type=Path, nargs="+", default=[REPO / "models"], help="folders or .onnx files")
     ap.add_argument("--seconds", type=float, default=5.0, help="per measurement")
     ap.add_argument("--out", type=Path, default=REPO / "loadtest" / "reports" / "models.json")
     args = ap.parse_args()
     cores = os.cpu_count() or 1
     report = {"cpu_count": cores, "onnxruntime": ort.__version__, "repeats": REPEATS, "models": {}}
-    for path in sorted(args.models.glob("*.onnx")):
+    files = [f for m in args.models for f in (sorted(m.glob("*.onnx")) if m.is_dir() else [m])]
+    models: dict[str, tuple[Path, dict[str, str]]] = {}
+    for path in files:
         meta = dict(_session(path, 1).get_modelmeta().custom_metadata_map)
-        if meta.get("model_name") not in GRASP_MODELS:  # e.g. the object detector
-            continue
-        size = int(meta.get("input_size", 224))
-        plans = {
-            "1x1": lambda p=path: ([_session(p, 1)], 1),
-            "parallel": lambda p=path: ([_session(p, 1) for _ in range(cores)], 1),
-            f"batch{BATCH}": lambda p=path: ([_session(p, cores)], BATCH),
-        }
-        runs: dict[str, list[float]] = {k: [] for k in plans}
-        for _ in range(REPEATS):  # interleave the plans so machine noise hits them alike
+        if meta.get("model_name") in GRASP_MODELS:  # not e.g. the object detector
+            models[f"{meta['model_name']} v{meta.get('model_version')}"] = (path, meta)
+    plans = {
+        "1x1": lambda p: ([_session(p, 1)], 1),
+        "parallel": lambda p: ([_session(p, 1) for _ in range(cores)], 1),
+        f"batch{BATCH}": lambda p: ([_session(p, cores)], BATCH),
+    }
+    runs = {key: {k: [] for k in plans} for key in models}
+    for _ in range(REPEATS):  # interleave models and plans so machine noise hits them alike
+        for key, (path, meta) in models.items():
             for name, make in plans.items():
-                sessions, batch = make()
-                runs[name].append(_throughput(sessions, batch, size, args.seconds))
-        entry = {"version": meta.get("model_version"), **_complexity(meta),
-                 "images_per_s": {k: round(statistics.median(v), 1) for k, v in runs.items()},
-                 "runs": {k: [round(x, 1) for x in v] for k, v in runs.items()}}
-        report["models"][path.stem] = entry
-        print(f"{path.stem:<14} " + "  ".join(f"{k} {v:7.1f} img/s" for k, v in entry["images_per_s"].items())
+                sessions, batch = make(path)
+                runs[key][name].append(_throughput(sessions, batch, int(meta.get("input_size", 224)), args.seconds))
+    for key, (path, meta) in models.items():
+        entry = {"file": str(path.resolve().relative_to(REPO)) if path.resolve().is_relative_to(REPO) else str(path),
+                 "version": meta.get("model_version"), **_complexity(meta),
+                 "images_per_s": {k: round(statistics.median(v), 1) for k, v in runs[key].items()},
+                 "runs": {k: [round(x, 1) for x in v] for k, v in runs[key].items()}}
+        report["models"][key] = entry
+        print(f"{key:<16} " + "  ".join(f"{k} {v:7.1f} img/s" for k, v in entry["images_per_s"].items())
               + (f"  ({entry['params_M']:.2f} M params, {entry['gflops']:.2f} GFLOPs)" if "gflops" in entry else ""))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))

@@ -74,6 +74,8 @@ class SingleGraspNet(nn.Module):
         self.config = config
         self.normalize = Normalize(*config.normalization)
         if config.backbone == "lite0":
+            if config.input_size != POOL_SIZE * 32:
+                raise ValueError(f"the lite0 front needs input_size {POOL_SIZE * 32} (a {POOL_SIZE}x{POOL_SIZE} map)")
             self.lite = EfficientNetLite0()
             self.features = nn.Sequential(self.lite, nn.Conv2d(self.lite.out_channels, config.lite_reduce, 1),
                                           nn.ReLU(inplace=True))
@@ -85,8 +87,10 @@ class SingleGraspNet(nn.Module):
             cout = self.features[-3].out_channels * POOL_SIZE**2
         else:
             raise ValueError(f"unknown backbone {config.backbone!r}; choose 'vgg19' or 'lite0'")
-        # keep a 7x7 map (as torchvision's VGG): a global average would discard where the object is
-        self.pool = nn.AdaptiveAvgPool2d(POOL_SIZE)
+        # keep a 7x7 map (as torchvision's VGG): a global average would discard where the object is.  Lite0
+        # (stride 32) gives 7x7 at 224 already; an identity there also keeps the ONNX graph free of an
+        # adaptive pool over a shape the exporter cannot see through TF padding.
+        self.pool = nn.AdaptiveAvgPool2d(POOL_SIZE) if config.backbone == "vgg19" else nn.Identity()
 
         def branch(n_out: int) -> nn.Sequential:
             return nn.Sequential(nn.Flatten(), nn.Linear(cout, config.hidden), nn.ReLU(inplace=True),

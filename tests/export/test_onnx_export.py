@@ -70,8 +70,11 @@ def test_contract_check_reads_the_file_as_the_service_does(tmp_path):
         check_contract(tmp_path / "bare.onnx", 224)
 
 
-def test_lite0_multigrasp_exports_within_tolerance(tmp_path):
-    model = build_model("multigrasp", {"trunk": "lite0", "head_width": 32, "anchors": [[40.0, 20.0, 0.0]]})
+@pytest.mark.parametrize("arch,cfg", [("multigrasp", {"trunk": "lite0", "head_width": 32,
+                                                     "anchors": [[40.0, 20.0, 0.0]]}),
+                                      ("singlegrasp", {"backbone": "lite0", "lite_reduce": 16, "hidden": 32})])
+def test_lite0_networks_export_within_tolerance(tmp_path, arch, cfg):
+    model = build_model(arch, cfg)
     save_checkpoint(tmp_path / "m.pt", model)
     report = export_onnx(tmp_path / "m.pt", tmp_path / "m.onnx", check_images=_images())
     assert report.max_abs_diff["rects"] < PARITY_ATOL

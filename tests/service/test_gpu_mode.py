@@ -70,7 +70,7 @@ def test_batched_io_bound_pool_ranked_answers_match_the_model(batched, models_di
     batches = batched.metric("grasp_batch_size_count", model="multigrasp") - batches_before
     images = batched.metric("grasp_batch_size_sum", model="multigrasp") - images_before
     assert images == 2 * CONCURRENT and batches < images  # requests really shared batches
-    assert batched.service.detector.in_flight == 0
+    assert batched.service.pipeline.in_flight == 0
 
 
 def test_the_mode_is_shown_in_the_model_metadata(batched):
