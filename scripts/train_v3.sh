@@ -11,7 +11,7 @@ case "$arch" in
                       --backbone-weights imagenet --freeze-layers 5 --anchor-design angles
                       --lr 1e-3 --epochs 3 --warmup-epochs 0.3) ;;
   singlegrasp) recipe=(--model singlegrasp --model-config '{"backbone": "lite0"}' --backbone-weights imagenet
-                       --freeze-layers 9 --loss iou --lr 1e-3 --epochs 2 --warmup-epochs 0.3) ;;
+                       --freeze-layers 9 --loss mse --lr 1e-3 --epochs 2 --warmup-epochs 0.3) ;;
   *) echo "usage: $0 multigrasp|singlegrasp SEED..." >&2; exit 2 ;;
 esac
 for seed in "$@"; do
