@@ -80,6 +80,11 @@ def lite0_blocks() -> list[tuple[int, int, int, int, int]]:
     return out
 
 
+def lite0_stride(num_blocks: int) -> int:
+    """The output stride of the stem and the first ``num_blocks`` blocks (11 -> 16, 16 -> 32)."""
+    return 2 * math.prod(s for _, _, _, s, _ in lite0_blocks()[:num_blocks])
+
+
 class EfficientNetLite0(nn.Module):
     """Images normalised as (x - 127) / 128 (Tensor[N, 3, H, W]) -> features or class logits.
 
@@ -96,7 +101,7 @@ class EfficientNetLite0(nn.Module):
         self._bn0 = _bn(STEM_WIDTH)
         self._blocks = nn.ModuleList(MBConv(cin, cout, k, s, e) for cin, cout, k, s, e in specs[:num_blocks])
         self.out_channels = specs[num_blocks - 1][1]
-        self.stride = 2 * math.prod(s for _, _, _, s, _ in specs[:num_blocks])
+        self.stride = lite0_stride(num_blocks)
         self.classifier = classifier
         self.frozen = 0
         if classifier:

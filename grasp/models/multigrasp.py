@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from grasp.models.common import IMAGENET_MEAN, IMAGENET_STD, Normalize, conv_norm_act
-from grasp.models.efficientnet_lite import LITE_MEAN, LITE_STD, EfficientNetLite0
+from grasp.models.efficientnet_lite import LITE_MEAN, LITE_STD, EfficientNetLite0, lite0_stride
 
 # Offsets are clamped before exp() so an untrained net cannot overflow.
 MAX_LOG_SCALE = 4.0
@@ -48,7 +48,7 @@ class MultiGraspConfig:
     @property
     def stride(self) -> int:
         if self.trunk == "lite0":
-            return EfficientNetLite0(self.trunk_blocks).stride
+            return lite0_stride(self.trunk_blocks)
         return 2 ** (1 + len(self.widths))
 
     @property

@@ -22,7 +22,6 @@ class MultiGraspLossConfig:
     w_iou: float = 1.0
     score_target: str = "binary"  # binary: +1 anchors aim at 1 | iou: at the IoU of their decoded rectangle
 
-
     def to_dict(self) -> dict:
         return asdict(self)
 
