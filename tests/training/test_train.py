@@ -98,3 +98,24 @@ def test_data_repeat_oversamples_one_root_and_is_checked(tmp_path):
     for bad in ([0], [1, 2]):
         with pytest.raises(ValueError, match="data_repeat"):
             _load_splits(_cfg(tmp_path, "multigrasp", data_repeat=bad), 224)
+
+
+@needs_cornell
+def test_lite0_recipe_loads_imagenet_weights_and_resumes_with_its_frozen_layers(tmp_path):
+    from grasp.models import load_checkpoint
+    from grasp.models.efficientnet_lite import lite0_weights_path
+
+    cfg = TrainConfig(arch="multigrasp", data=[str(CORNELL)], epochs=1, batch_size=4, max_samples=8,
+                      out=str(tmp_path), model={"trunk": "lite0", "head_width": 16}, backbone_weights="imagenet",
+                      freeze_layers=5, anchor_design="angles", ignore_radius=1, threads=1)
+    train(cfg)
+    model, ckpt = load_checkpoint(tmp_path / "last.pt")
+    assert ckpt["config"]["frozen_layers"] == 5 and ckpt["normalization"]["mean"] == [127.0] * 3
+    anchors = ckpt["config"]["anchors"]
+    assert len({(w, h) for w, h, _ in anchors}) == 1 and len(anchors) == cfg.num_anchors
+    # the frozen stem still holds the ImageNet weights after training; an unfrozen block moved
+    imagenet = torch.load(lite0_weights_path(), weights_only=True)
+    lite = model.trunk[1]
+    assert torch.equal(lite._conv_stem.weight, imagenet["_conv_stem.weight"])
+    assert not torch.equal(lite._blocks[10]._project_conv.weight, imagenet["_blocks.10._project_conv.weight"])
+    assert not lite._conv_stem.weight.requires_grad
