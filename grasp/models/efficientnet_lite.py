@@ -38,6 +38,9 @@ class SameConv2d(nn.Conv2d):
     """Conv2d with TensorFlow's "SAME" padding (asymmetric for stride 2 on even sizes)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if all(s == 1 for s in self.stride):  # odd kernels: "SAME" is symmetric, the conv pads itself
+            return F.conv2d(x, self.weight, self.bias, 1, tuple(k // 2 for k in self.kernel_size), self.dilation,
+                            self.groups)
         pads = []
         for size, k, s in zip(reversed(x.shape[-2:]), reversed(self.kernel_size), reversed(self.stride),
                               strict=True):

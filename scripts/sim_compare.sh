@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Simulated grasp success of the shipped multi-grasp net, v2 and the mask heuristic, side by side:
+# held-out objects 900-999, randomised physics, 30 single-object + 5 clutter scenes per seed, seeds 1-4
+# (none used to choose a model).  Writes runs/sim-compare/sS-*/results.json and docs/figures/sim-compare.json.
+# Usage: bash scripts/sim_compare.sh [SEEDS...]        (from any directory)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-.venv/bin/python}
+seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
+git show e509aa4:models/multigrasp.onnx > runs/multigrasp-v2.onnx   # v2 as shipped before v3
+common=(--single 30 --clutter 5 --objects 900-999 --physics randomised --quiet)
+for s in "${seeds[@]}"; do
+  "$PY" -m sim evaluate --model models/multigrasp.onnx --name multigrasp-v3 --baselines heuristic "${common[@]}" \
+      --seed "$s" --out "runs/sim-compare/s$s-v3"
+  "$PY" -m sim evaluate --model runs/multigrasp-v2.onnx --name multigrasp-v2 --baselines none "${common[@]}" \
+      --seed "$s" --out "runs/sim-compare/s$s-v2"
+done
+"$PY" - "${seeds[@]}" <<'PY'
+import json, statistics, sys
+from pathlib import Path
+rows = {}
+for s in sys.argv[1:]:
+    for part in ("v3", "v2"):
+        res = json.loads(Path(f"runs/sim-compare/s{s}-{part}/results.json").read_text())
+        for planner in res["single"]:
+            for key, table in (("single_success", "single"), ("clutter_attempt_success", "clutter")):
+                rate = res[table][planner]["attempt_success_rate" if table == "clutter" else "success_rate"]
+                rows.setdefault(planner, {}).setdefault(key, []).append(rate)
+out = {p: {k: {"per_seed": v, "mean": statistics.mean(v), "stdev": statistics.stdev(v)} for k, v in m.items()}
+       for p, m in rows.items()}
+out["seeds"] = [int(s) for s in sys.argv[1:]]
+Path("docs/figures/sim-compare.json").write_text(json.dumps(out, indent=2))
+for p, m in out.items():
+    if p != "seeds":
+        print(p, {k: f"{v['mean']:.3f} ± {v['stdev']:.3f}" for k, v in m.items()})
+PY
