@@ -46,6 +46,7 @@ from grasp.evaluation.detection import mean_average_precision
 from grasp.geometry import to_corners
 from grasp.objdet_post import ObjectBoxes, OnnxObjectDetector
 from grasp.objects import DEFAULT_SHRINK, RULES, select_object_grasps
+from sim.defaults import HELDOUT_TOOL_SCENE_START
 from sim.planners import OnnxModel
 from sim.tool_scenes import ToolWorld, make_tool_scene, render_tool_scene, scene_seed
 from sim.trial import execute, scene_layout
@@ -255,7 +256,7 @@ def run(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", type=int, default=40)
-    ap.add_argument("--start", type=int, default=100_000, help="first held-out scene index")
+    ap.add_argument("--start", type=int, default=HELDOUT_TOOL_SCENE_START, help="first held-out scene index")
     ap.add_argument("--detector", type=Path, default=REPO / "models" / "objdet.onnx")
     ap.add_argument("--grasp-model", type=Path, default=REPO / "models" / "multigrasp.onnx")
     ap.add_argument("--rule", choices=RULES, default="highest_score")

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp.objects import RULES
 from robot.backends.base import BaxterBackend, RobotError, RobotUnavailable
 from robot.calibration import Calibration, CalibrationError, load_calibration
 from robot.commands import SYNONYMS, UnknownToolError, parse_command
@@ -30,6 +31,7 @@ from robot.selection import SelectionRule, select_grasp
 from robot.settings import RobotSettings
 from robot.sources import CapturedFrame, FrameSource, RosTopicSource, open_source
 from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable, StreamSettings
+from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
 
 __all__ = ["main", "build_parser"]
 
@@ -37,9 +39,6 @@ LOG = logging.getLogger("robot")
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_SERVICE, EXIT_ROBOT, EXIT_REFUSED = 0, 1, 2, 3, 4, 5
 DEFAULT_TOLERANCE_PX = 3.0
 RUN_POLL_S = 0.05
-HELDOUT_START = 100_000  # robot.tool_sim's default first held-out tool scene (kept here: no pybullet import)
-ABSENT_FRACTION = 0.2
-OBJECT_RULES = ("highest_score", "nearest_centroid")  # the service's rules (GET /objects lists them)
 
 
 class Refused(RuntimeError):
@@ -77,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--label", help="take centroid/box from the service's detected object of this label")
         p.add_argument(
             "--rule",
-            choices=list(OBJECT_RULES),
+            choices=list(RULES),
             help="with --object/--say/--label: the service's grasp rule on the object (default: its default, "
             "highest_score)",
         )
@@ -100,11 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     pick.add_argument(
         "--absent",
         type=float,
-        default=ABSENT_FRACTION,
+        default=ABSENT_TOOL_FRACTION,
         help="--sim with --object/--say: fraction of trials on a scene without the tool",
     )
     pick.add_argument(
-        "--scene-start", type=int, default=HELDOUT_START, help="--sim with --object/--say: first held-out tool scene"
+        "--scene-start", type=int, default=HELDOUT_TOOL_SCENE_START,
+        help="--sim with --object/--say: first held-out tool scene",
     )
     pick.add_argument("--report", metavar="JSON", help="--sim: also write the JSON summary to this file")
     pick.add_argument(
@@ -164,8 +164,8 @@ def _token(s: RobotSettings) -> str:
 
 def _rule(args: argparse.Namespace, s: RobotSettings | None = None) -> SelectionRule:
     if s is not None and s.rule:
-        if s.rule not in OBJECT_RULES:
-            raise CalibrationError(f"rule must be one of {list(OBJECT_RULES)}, got {s.rule!r}")
+        if s.rule not in RULES:
+            raise CalibrationError(f"rule must be one of {list(RULES)}, got {s.rule!r}")
         if not args.label:
             raise CalibrationError(f"--rule {s.rule} applies to object requests: give --object, --say or --label")
     if args.select == "nearest" and args.centroid is None and args.label is None:

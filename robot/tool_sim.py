@@ -37,12 +37,11 @@ from robot.sim_run import PickFailed, attempt_pick
 from robot.simulation import SimBaxter, SimObject, SimWorld, _stdout_to_stderr
 from robot.sources import CallableSource
 from robot.streaming import ServiceUnavailable
+from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
 
 __all__ = ["ToolRunConfig", "PlacedObject", "UnknownSimTool", "place_tool_scene", "run_tool_picks"]
 
 LOG = logging.getLogger(__name__)
-HELDOUT_START = 100_000  # first held-out scene index (loadtest/bench_objects.py's default)
-ABSENT_FRACTION = 0.2  # trials that ask for a tool the scene does not have
 MAX_SCENES_PER_TRIAL = 60  # scenes looked at for one trial before giving up
 LIFT_SUCCESS_FRACTION = 0.5  # held = raised by at least half the lift height
 VIEW_MARGIN_PX = 4  # objects touching this border band are cut by the image edge
@@ -75,8 +74,8 @@ class ToolRunConfig:
     wanted: str
     trials: int = 20
     seed: int = 0
-    start: int = HELDOUT_START
-    absent: float = ABSENT_FRACTION
+    start: int = HELDOUT_TOOL_SCENE_START
+    absent: float = ABSENT_TOOL_FRACTION
     use_depth: bool = True
 
 

@@ -6,3 +6,5 @@ TRAIN_OBJECTS = "0-899"  # the only objects data generation accepts
 EVAL_OBJECTS = "900-999"  # held-out random_urdfs: the default of evaluate
 CAMERA_HEIGHT_RANGE = (0.60, 0.70)  # m above the table, randomised scenes (sim.randomise)
 ENGINES = ("local", "ray")  # how sim generate runs its per-scene work (sim.engines)
+HELDOUT_TOOL_SCENE_START = 100_000  # first held-out tool scene index (robot --sim --object, bench_objects)
+ABSENT_TOOL_FRACTION = 0.2  # tool trials that ask for a tool the scene does not have

@@ -33,6 +33,21 @@ def cornell_root() -> Path:
         pytest.skip(CORNELL_MISSING)
     return CORNELL
 
+SHIPPED_MULTIGRASP = Path(__file__).resolve().parents[1] / "models" / "multigrasp.onnx"
+
+
+@pytest.fixture(scope="session")
+def shipped_multigrasp(tmp_path_factory) -> Path:
+    """The shipped multi-grasp ONNX file, or a contract-conforming stand-in where it is absent."""
+    if SHIPPED_MULTIGRASP.exists():
+        return SHIPPED_MULTIGRASP
+    from service.standin import write_standin_models
+
+    out = tmp_path_factory.mktemp("standin")
+    write_standin_models(out)
+    return out / "multigrasp.onnx"
+
+
 PAIRS_PER_KIND = 1000
 PAIR_SEED = 20240601
 # Pythagorean directions (a, b, c), a^2 + b^2 = c^2: rectangles along them have integer corners.

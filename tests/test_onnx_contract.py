@@ -20,19 +20,6 @@ from grasp.onnx_contract import (
     open_session,
 )
 
-MODEL = Path(__file__).resolve().parents[1] / "models" / "multigrasp.onnx"
-
-
-@pytest.fixture(scope="module")
-def model_path(tmp_path_factory) -> Path:
-    if MODEL.exists():
-        return MODEL
-    from service.standin import write_standin_models
-
-    out = tmp_path_factory.mktemp("standin")
-    write_standin_models(out)
-    return out / "multigrasp.onnx"
-
 
 def test_placements_name_their_provider_device_and_precision():
     assert CPU.describe() == {"provider": "cpu", "device": "cpu", "precision": "fp32"}
@@ -64,13 +51,13 @@ def test_fallback_order_and_provider_options():
 
 
 @pytest.mark.skipif("CUDAExecutionProvider" in ort.get_available_providers(), reason="this onnxruntime has CUDA")
-def test_open_session_refuses_a_missing_provider(model_path):
+def test_open_session_refuses_a_missing_provider(shipped_multigrasp):
     with pytest.raises(ProviderError, match="'cuda' .* is not available"):
-        open_session(model_path, Placement("cuda"))
+        open_session(shipped_multigrasp, Placement("cuda"))
 
 
-def test_open_session_and_io_binding_on_the_cpu(model_path):
-    sess = open_session(model_path, CPU, intra_op_threads=1)
+def test_open_session_and_io_binding_on_the_cpu(shipped_multigrasp):
+    sess = open_session(shipped_multigrasp, CPU, intra_op_threads=1)
     assert sess.get_providers() == ["CPUExecutionProvider"]
     x = np.random.default_rng(0).integers(0, 256, (3, 3, 224, 224)).astype(np.float32)
     plain = sess.run(list(OUTPUT_NAMES), {INPUT_NAME: x})

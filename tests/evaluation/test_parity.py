@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -19,21 +17,10 @@ from grasp.evaluation.parity import (
 )
 from grasp.onnx_contract import CPU, INPUT_NAME, OUTPUT_NAMES, open_session
 
-MODEL = Path(__file__).resolve().parents[2] / "models" / "multigrasp.onnx"
 N_IMAGES = 24
 
 pytestmark = pytest.mark.requires_cornell
 
-
-@pytest.fixture(scope="module")
-def model_path(tmp_path_factory) -> Path:
-    if MODEL.exists():
-        return MODEL
-    from service.standin import write_standin_models
-
-    out = tmp_path_factory.mktemp("standin")
-    write_standin_models(out)
-    return out / "multigrasp.onnx"
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +29,8 @@ def val(cornell_root) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 
 @pytest.fixture(scope="module")
-def fp32_outputs(model_path, val) -> tuple[np.ndarray, np.ndarray]:
-    sess = open_session(model_path, CPU)
+def fp32_outputs(shipped_multigrasp, val) -> tuple[np.ndarray, np.ndarray]:
+    sess = open_session(shipped_multigrasp, CPU)
     x = np.stack(val[0]).transpose(0, 3, 1, 2).astype(np.float32)
     rects, scores = sess.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
     return rects, scores
@@ -56,15 +43,15 @@ def test_the_validation_split_is_real_images_with_ground_truth(val):
     assert all(g.ndim == 2 and g.shape[1] == 5 and len(g) for g in gts)
 
 
-def test_fp32_against_itself_is_exact(model_path, val):
-    report = parity(model_path, *val, test=CPU, reference=CPU, batch=8)
+def test_fp32_against_itself_is_exact(shipped_multigrasp, val):
+    report = parity(shipped_multigrasp, *val, test=CPU, reference=CPU, batch=8)
     assert report["passed"] and report["top1_agreement"] == 1.0
     assert report["outputs"]["max_score_diff"] == 0.0 and report["outputs"]["max_rect_px_diff"] == 0.0
     assert report["accuracy"]["top1_delta_points"] == 0.0
 
 
-def test_fp16_on_the_cpu_is_within_the_stated_tolerance(model_path, val):
-    report = parity(model_path, *val, test=CPU_FP16, batch=8)
+def test_fp16_on_the_cpu_is_within_the_stated_tolerance(shipped_multigrasp, val):
+    report = parity(shipped_multigrasp, *val, test=CPU_FP16, batch=8)
     assert report["test"]["precision"] == "fp16" and report["reference"]["precision"] == "fp32"
     out = report["outputs"]
     assert 0 < out["max_score_diff"] <= FP16_TOLERANCE.scores  # really a different graph, and close
@@ -113,9 +100,10 @@ def test_top1_agreement_uses_the_rectangle_metric_and_forgives_near_ties(fp32_ou
     assert top1_agreement((rects, scores), (rects, swapped), tie_scores=1.0) == 1.0
 
 
-def test_the_command_line_writes_the_report_and_exits_by_the_verdict(model_path, cornell_root, tmp_path, capsys):
+def test_the_command_line_writes_the_report_and_exits_by_the_verdict(shipped_multigrasp, cornell_root, tmp_path,
+                                                                       capsys):
     out = tmp_path / "parity.json"
-    rc = main([str(model_path), "--data", str(cornell_root), "--limit", "8", "--batch", "4", "--out", str(out)])
+    rc = main([str(shipped_multigrasp), "--data", str(cornell_root), "--limit", "8", "--batch", "4", "--out", str(out)])
     assert rc == 0 and '"passed": true' in out.read_text() and "top1_agreement" in capsys.readouterr().out
 
 
