@@ -41,7 +41,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="ImageNet weights for the front: 'imagenet' (the Lite0 wheel, for trunk/backbone lite0) "
                         "or a torchvision VGG-19 state-dict file")
     p.add_argument("--init", default=None, help="fine-tune: start from this checkpoint's weights and anchors")
-    p.add_argument("--freeze-layers", type=int, default=d.freeze_layers)
+    p.add_argument("--freeze-layers", type=int, default=d.freeze_layers,
+                   help="with --backbone-weights: leading VGG-19 modules, or Lite0 units (1 = the stem, "
+                        "then one per block), kept frozen")
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--max-steps", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--max-samples", type=int, default=0, help=argparse.SUPPRESS)

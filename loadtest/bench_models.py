@@ -83,7 +83,8 @@ def main() -> int:
     for path in files:
         meta = dict(_session(path, 1).get_modelmeta().custom_metadata_map)
         if meta.get("model_name") in GRASP_MODELS:  # not e.g. the object detector
-            models[f"{meta['model_name']} v{meta.get('model_version')}"] = (path, meta)
+            key = f"{meta['model_name']} v{meta.get('model_version')}"
+            models[f"{key} ({path.name})" if key in models else key] = (path, meta)  # never overwrite one
     plans = {
         "1x1": lambda p: ([_session(p, 1)], 1),
         "parallel": lambda p: ([_session(p, 1) for _ in range(cores)], 1),

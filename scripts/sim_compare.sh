@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
-git show e509aa4:models/multigrasp.onnx > runs/multigrasp-v2.onnx   # v2 as shipped before v3
+mkdir -p runs && git show e509aa4:models/multigrasp.onnx > runs/multigrasp-v2.onnx   # v2 as shipped before v3
 common=(--single 30 --clutter 5 --objects 900-999 --physics randomised --quiet)
 for s in "${seeds[@]}"; do
   "$PY" -m sim evaluate --model models/multigrasp.onnx --name multigrasp-v3 --baselines heuristic "${common[@]}" \
