@@ -47,6 +47,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--max-steps", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--max-samples", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--augment", type=json.loads, default={}, dest="augment_overrides",
+                   help='augmentation overrides as JSON, e.g. \'{"scale_range": [0.6, 1.6]}\'')
     p.add_argument("--no-augment", action="store_true", help="disable augmentation")
     p.set_defaults(func=run)
 
@@ -59,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrainConfig(**{k: v for k, v in vars(args).items() if k in names})
     if args.no_augment:
         cfg.augment = AugmentConfig.off().to_dict()
+    unknown = set(args.augment_overrides) - set(cfg.augment)
+    if unknown:
+        raise SystemExit(f"--augment: unknown field(s) {sorted(unknown)}; known: {sorted(cfg.augment)}")
+    cfg.augment = {**cfg.augment, **args.augment_overrides}
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     result = train(cfg)
     print(json.dumps(result))

@@ -1,4 +1,4 @@
-"""Command line: ``python -m sim generate|evaluate`` (mounted by the main CLI as ``grasp sim ...``).
+"""Command line: ``python -m sim generate|evaluate|calibrate`` (mounted by the main CLI as ``grasp sim ...``).
 
 ``add_subcommands(subparsers)`` registers both on any argparse subparsers
 object; each sets ``func`` to a callable taking the parsed namespace and
@@ -12,6 +12,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sim.defaults import (
     CAMERA_HEIGHT_RANGE,
@@ -22,6 +23,9 @@ from sim.defaults import (
     TRAIN_OBJECTS,
 )
 from sim.physics import PHYSICS_MODES
+
+if TYPE_CHECKING:
+    from sim.evaluate import EvaluateConfig
 
 
 def positive_int(text: str) -> int:
@@ -78,7 +82,7 @@ def _add_scene_options(p: argparse.ArgumentParser, objects: str) -> None:
 
 
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``generate`` and ``evaluate`` on an argparse subparsers object."""
+    """Register ``generate``, ``evaluate`` and ``calibrate`` on an argparse subparsers object."""
     g = subparsers.add_parser(
         "generate",
         help="generate a physics-labelled dataset in Cornell's format",
@@ -157,6 +161,21 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     _add_scene_options(e, EVAL_OBJECTS)
     e.set_defaults(func=_evaluate)
 
+    c = subparsers.add_parser(
+        "calibrate",
+        help="executed trials of a model's top grasps: reliability diagram, calibration error, Platt fit",
+        description="Execute ranks 1..R of the model's grasps on every scene; (score, lifted) per trial.",
+    )
+    c.add_argument("--model", type=Path, required=True, help="ONNX model following the contract")
+    c.add_argument("--ranks", type=positive_int, default=5, help="grasps executed per scene (ranks 1..R)")
+    c.add_argument("--single", type=int, default=100, help="single-object scenes")
+    c.add_argument("--clutter", type=int, default=20, help="clutter scenes (their first attempt)")
+    c.add_argument("--min-objects", type=int, default=3)
+    c.add_argument("--max-objects", type=int, default=6)
+    c.add_argument("--out", required=True, type=Path, help="folder for trials.json and reliability.png")
+    _add_scene_options(c, EVAL_OBJECTS)
+    c.set_defaults(func=_calibrate)
+
 
 def _generate(args: argparse.Namespace) -> int:
     from sim.engines import EngineError
@@ -188,8 +207,24 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_config(args: argparse.Namespace) -> EvaluateConfig:
+    """The scenes of ``evaluate`` and ``calibrate`` from their shared options."""
+    from sim.evaluate import EvaluateConfig
+
+    return EvaluateConfig(
+        single_scenes=args.single,
+        clutter_scenes=args.clutter,
+        min_objects=args.min_objects,
+        max_objects=args.max_objects,
+        objects=args.objects,
+        seed=args.seed,
+        physics=args.physics,
+        randomise=not args.no_randomise,
+    )
+
+
 def _evaluate(args: argparse.Namespace) -> int:
-    from sim.evaluate import EvaluateConfig, run_evaluation
+    from sim.evaluate import run_evaluation
     from sim.planners import HeuristicPlanner, ModelPlanner, OnnxModel, RandomPlanner, ServiceModel
 
     planners = []
@@ -215,16 +250,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if not planners:
         print("error: nothing to evaluate (give --model or --service, or baselines)", file=sys.stderr)
         return 2
-    cfg = EvaluateConfig(
-        single_scenes=args.single,
-        clutter_scenes=args.clutter,
-        min_objects=args.min_objects,
-        max_objects=args.max_objects,
-        objects=args.objects,
-        seed=args.seed,
-        physics=args.physics,
-        randomise=not args.no_randomise,
-    )
+    cfg = _evaluate_config(args)
     try:
         results = run_evaluation(cfg, planners, args.out, progress=not args.quiet, extra=extra)
     except (ValueError, RuntimeError) as exc:
@@ -242,8 +268,27 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate(args: argparse.Namespace) -> int:
+    from sim.calibrate import run_calibration_trials
+    from sim.planners import OnnxModel
+
+    if not args.model.exists():
+        print(f"error: model {args.model} not found", file=sys.stderr)
+        return 2
+    cfg = _evaluate_config(args)
+    model = OnnxModel(args.model, top_k=args.ranks)
+    title = f"{args.model.name}: objects {args.objects}, seed {args.seed}"
+    try:
+        summary = run_calibration_trials(cfg, model, args.ranks, args.out, title, progress=not args.quiet)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in summary.items() if k != "reliability"}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m sim generate|evaluate ...``."""
+    """``python -m sim generate|evaluate|calibrate ...``."""
     parser = argparse.ArgumentParser(prog="python -m sim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     add_subcommands(sub)

@@ -44,6 +44,10 @@ class MultiGraspConfig:
     res_blocks: tuple[int, ...] = (1, 2, 2)  # Residual blocks after each Scale block
     expand: int = 2  # inverted-bottleneck expansion inside Residual blocks
     anchors: list[list[float]] = field(default_factory=lambda: [[40.0, 20.0, 0.0]])  # (w, h, theta)
+    # Platt calibration of the exported score, sigmoid(score_scale * logit + score_shift), fitted on executed
+    # trials (grasp.evaluation.calibration); (1, 0) = the raw sigmoid.  Training never uses it.
+    score_scale: float = 1.0
+    score_shift: float = 0.0
 
     @property
     def stride(self) -> int:
@@ -180,4 +184,6 @@ class MultiGraspNet(nn.Module):
         rects = self.decode(offsets)
         n = x.shape[0]
         rects = rects.permute(0, 1, 3, 4, 2).reshape(n, -1, 5)
+        if (self.config.score_scale, self.config.score_shift) != (1.0, 0.0):
+            logits = logits * self.config.score_scale + self.config.score_shift
         return rects, torch.sigmoid(logits).reshape(n, -1)
