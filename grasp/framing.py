@@ -19,7 +19,21 @@ import numpy as np
 from grasp.geometry import wrap_angle
 
 DEFAULT_SCALE = 224.0 / 320.0
+# Cornell's frames: a Kinect-like camera (fx ~ 575 px) about 0.67 m above the table.
+CORNELL_METRES_PER_PIXEL = 0.00116
 PAD_VALUE = 114  # grey used where the frame does not cover the network input
+
+
+def scale_for(metres_per_pixel: float, object_scale: float = DEFAULT_SCALE) -> float:
+    """The ``scale`` (network px per frame px) that shows objects at a model's training size.
+
+    ``metres_per_pixel``: what one frame pixel covers on the working surface (a camera
+    ``d`` metres above it with focal length ``f`` px: ``d / f``); ``object_scale``: the
+    model's network px per Cornell camera px (its ONNX metadata).
+    """
+    if not metres_per_pixel > 0 or not object_scale > 0:
+        raise ValueError(f"need positive metres_per_pixel and object_scale, got {metres_per_pixel}, {object_scale}")
+    return float(object_scale) * float(metres_per_pixel) / CORNELL_METRES_PER_PIXEL
 
 
 @dataclass(frozen=True)

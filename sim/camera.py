@@ -21,14 +21,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Cornell's frames: a Kinect-like camera (fx ~ 575 px) about 0.67 m above the
-# table, ~1.16 mm per camera pixel at the table.  The networks see those frames
+from grasp.framing import CORNELL_METRES_PER_PIXEL, DEFAULT_SCALE, scale_for
+
+# Cornell's frames are ~1.16 mm per camera pixel at the table; the networks see them
 # at grasp.framing.DEFAULT_SCALE (0.7 net px per camera px), i.e. ~1.66 mm per
 # network pixel.  The simulated camera renders at that network density at its
 # nominal height, so frames go to the network with scale 1 (see frame_scale).
-CORNELL_METRES_PER_PIXEL = 0.00116
-CORNELL_NET_SCALE = 0.7
-NOMINAL_METRES_PER_PIXEL = CORNELL_METRES_PER_PIXEL / CORNELL_NET_SCALE
+NOMINAL_METRES_PER_PIXEL = CORNELL_METRES_PER_PIXEL / DEFAULT_SCALE
 RENDER_HALF_PIXEL = 0.5
 
 
@@ -192,4 +191,4 @@ def frame_scale(object_scale: float) -> float:
     A model's ``object_scale`` is in network pixels per Cornell camera pixel;
     the sim renders at ``NOMINAL_METRES_PER_PIXEL`` at its nominal height.
     """
-    return float(object_scale) * NOMINAL_METRES_PER_PIXEL / CORNELL_METRES_PER_PIXEL
+    return scale_for(NOMINAL_METRES_PER_PIXEL, object_scale)

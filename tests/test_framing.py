@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from grasp.framing import DEFAULT_SCALE, PAD_VALUE, Framing, frame_to_input
+from grasp.framing import CORNELL_METRES_PER_PIXEL, DEFAULT_SCALE, PAD_VALUE, Framing, frame_to_input, scale_for
 from grasp.geometry import angle_diff
 
 NET = 224
@@ -102,3 +102,15 @@ def test_bad_inputs():
         frame_to_input(np.zeros((10, 10), np.uint8), NET)
     with pytest.raises(ValueError, match="scale"):
         frame_to_input(np.zeros((10, 10, 3), np.uint8), NET, scale=0.0)
+
+
+def test_scale_for_shows_objects_at_the_training_size():
+    assert scale_for(CORNELL_METRES_PER_PIXEL) == pytest.approx(DEFAULT_SCALE)  # a Cornell frame: as trained
+    # a camera 0.30 m above the table (fx 579 px) sees 2.2x finer pixels: the frame is shrunk 2.2x more
+    near = scale_for(0.30 / 579.41)
+    assert near == pytest.approx(DEFAULT_SCALE * (0.30 / 579.41) / CORNELL_METRES_PER_PIXEL)
+    assert 0.30 < near < 0.32
+    assert scale_for(CORNELL_METRES_PER_PIXEL, object_scale=1.0) == pytest.approx(1.0)
+    for bad in (0.0, -1e-3):
+        with pytest.raises(ValueError, match="positive"):
+            scale_for(bad)
