@@ -24,12 +24,12 @@ from grasp.objects import RULES
 from robot.backends.base import BaxterBackend, RobotError, RobotUnavailable
 from robot.calibration import Calibration, CalibrationError, load_calibration
 from robot.commands import SYNONYMS, UnknownToolError, parse_command
-from robot.pick import PickError, execute_pick, plan_pick
-from robot.pose import GraspPose, PoseError, backproject_plane, grasp_to_pose, project
-from robot.safety import SafetyError, check_pose
-from robot.selection import SelectionRule, select_grasp
+from robot.pick import PickError
+from robot.pipeline import Refused, attempt_pick
+from robot.pose import backproject_plane, project
+from robot.selection import SelectionRule, object_request_rule
 from robot.settings import RobotSettings
-from robot.sources import CapturedFrame, FrameSource, RosTopicSource, open_source
+from robot.sources import FrameSource, RosTopicSource, open_source
 from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable, StreamSettings
 from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
 
@@ -39,10 +39,16 @@ LOG = logging.getLogger("robot")
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_SERVICE, EXIT_ROBOT, EXIT_REFUSED = 0, 1, 2, 3, 4, 5
 DEFAULT_TOLERANCE_PX = 3.0
 RUN_POLL_S = 0.05
-
-
-class Refused(RuntimeError):
-    """No grasp qualified or a safety check failed: nothing was commanded."""
+# What main reports for each failure (first match): exception types, exit code, log level, message
+FAILURES: tuple[tuple[type[Exception] | tuple[type[Exception], ...], int, int, str], ...] = (
+    (CalibrationError, EXIT_CONFIG, logging.ERROR, "%s"),
+    (InsecureSettings, EXIT_CONFIG, logging.ERROR, "security settings: %s; nothing moved"),
+    (ServiceUnavailable, EXIT_SERVICE, logging.ERROR, "grasp service unavailable: %s; nothing moved"),
+    (RobotUnavailable, EXIT_ROBOT, logging.ERROR, "robot unavailable: %s; nothing moved"),
+    (Refused, EXIT_REFUSED, logging.WARNING, "refused: %s; nothing moved"),
+    ((PickError, RobotError), EXIT_FAILED, logging.ERROR, "pick failed: %s"),
+)
+FAILURES_CAUGHT = (CalibrationError, InsecureSettings, ServiceUnavailable, RobotUnavailable, Refused, RobotError)
 
 
 def _floats(text: str, n: int) -> tuple[float, ...]:
@@ -136,14 +142,14 @@ def _settings(args: argparse.Namespace, base: RobotSettings) -> RobotSettings:
     return base.model_copy(update=over)
 
 
-def _stream_settings(s: RobotSettings, args: argparse.Namespace) -> StreamSettings:
+def _stream_settings(s: RobotSettings, args: argparse.Namespace, label: str | None) -> StreamSettings:
     return StreamSettings(
         target=s.service,
         model=s.model,
         top_k=s.top_k,
         min_score=args.min_score,
-        object=args.label or "",
-        rule=s.rule if args.label else "",
+        object=label or "",
+        rule=s.rule if label else "",
         scale=args.scale,
         detect_timeout_s=s.detect_timeout_s,
         connect_timeout_s=s.connect_timeout_s,
@@ -162,19 +168,18 @@ def _token(s: RobotSettings) -> str:
         raise InsecureSettings(f"token_file {s.token_file}: {e.strerror or e}") from None
 
 
-def _rule(args: argparse.Namespace, s: RobotSettings | None = None) -> SelectionRule:
-    if s is not None and s.rule:
+def _rule(args: argparse.Namespace, s: RobotSettings, label: str | None) -> SelectionRule:
+    """The robot's selection rule from the flags (``label``: ``--label``, or the requested object)."""
+    if s.rule:
         if s.rule not in RULES:
             raise CalibrationError(f"rule must be one of {list(RULES)}, got {s.rule!r}")
-        if not args.label:
+        if not label:
             raise CalibrationError(f"--rule {s.rule} applies to object requests: give --object, --say or --label")
-    if args.select == "nearest" and args.centroid is None and args.label is None:
+    if args.select == "nearest" and args.centroid is None and label is None:
         raise CalibrationError("--select nearest needs --centroid or --label")
-    if args.select == "box" and args.box is None and args.label is None:
+    if args.select == "box" and args.box is None and label is None:
         raise CalibrationError("--select box needs --box or --label")
-    return SelectionRule(
-        mode=args.select, centroid=args.centroid, box=args.box, label=args.label, min_score=args.min_score
-    )
+    return SelectionRule(mode=args.select, centroid=args.centroid, box=args.box, label=label, min_score=args.min_score)
 
 
 def connect_backend(s: RobotSettings, limb: str) -> BaxterBackend:
@@ -208,35 +213,6 @@ def _source(args: argparse.Namespace, calib: Calibration, robot: BaxterBackend) 
     return open_source(args.source, pose_provider=pose_provider)
 
 
-def plan_grasp(det, frame: CapturedFrame, calib: Calibration, rule: SelectionRule, use_depth: bool) -> GraspPose:
-    """Select, back-project and check; raises :class:`Refused` when nothing may be done."""
-    sel = select_grasp(det, rule)
-    if sel is None:
-        raise Refused(f"no grasp qualifies in frame {det.frame_id} ({len(det)} candidates)")
-    try:
-        pose = grasp_to_pose(
-            sel.rect,
-            calib,
-            calib.base_from_camera(frame.endpoint_pose),
-            depth=frame.depth if use_depth else None,
-            score=sel.score,
-            stamp_ns=frame.stamp_ns,
-        )
-        check_pose(pose, calib, age_s=det.age_s())
-    except (SafetyError, PoseError, CalibrationError) as e:
-        raise Refused(str(e)) from e
-    return pose
-
-
-def _do_pick(robot: BaxterBackend, pose: GraspPose, calib: Calibration, plan_only: bool) -> dict:
-    plan = plan_pick(robot, pose, calib)
-    if plan_only:
-        return {"pose": pose.to_json(), "planned": list(plan.joints), "moved": False}
-    robot.enable()
-    report = execute_pick(robot, plan)
-    return {"pose": pose.to_json(), "pick": report.to_json(), "moved": True}
-
-
 def _requested_object(args: argparse.Namespace) -> str | None:
     """The tool asked for by ``--object`` or ``--say`` (Refused, with the reason, for unknown words)."""
     if args.say:
@@ -253,14 +229,20 @@ def _sim_picks(
 ) -> dict:
     """The ``--sim`` trials: single held-out objects, or (``wanted``) fetching a tool from tool scenes."""
     if not wanted:
-        from robot.sim_run import SimRunConfig, run_sim_picks
+        from robot.simulated.picks import SimRunConfig, run_sim_picks
 
-        return run_sim_picks(
-            calib, client.detect, SimRunConfig(args.trials, args.seed, args.objects, not args.no_depth), rule
-        )
-    from robot.tool_sim import ToolRunConfig, UnknownSimTool, run_tool_picks
+        run = SimRunConfig(trials=args.trials, seed=args.seed, use_depth=not args.no_depth, objects=args.objects)
+        return run_sim_picks(calib, client.detect, run, rule)
+    from robot.simulated.tools import ToolRunConfig, UnknownSimTool, run_tool_picks
 
-    cfg = ToolRunConfig(wanted, args.trials, args.seed, args.scene_start, args.absent, not args.no_depth)
+    cfg = ToolRunConfig(
+        trials=args.trials,
+        seed=args.seed,
+        use_depth=not args.no_depth,
+        wanted=wanted,
+        start=args.scene_start,
+        absent=args.absent,
+    )
     try:
         return run_tool_picks(calib, client.detect, cfg, rule, warn=_warn)
     except UnknownSimTool as e:
@@ -275,13 +257,12 @@ def _warn(text: str) -> None:
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
     wanted = _requested_object(args)
-    if wanted:
-        args.label = wanted  # the service returns only grasps on it, ordered by its rule
-        if args.select == "best":
-            args.select = "first"  # the service's choice
+    label = wanted or args.label
+    rule = _rule(args, s, label)
+    if wanted:  # the service returns only grasps on it, ordered by its rule: see robot.selection
+        rule = object_request_rule(rule, wanted)
         LOG.info("asking the service for grasps on the %s", wanted)
-    rule = _rule(args, s)
-    with GraspClient(_stream_settings(s, args)) as client:
+    with GraspClient(_stream_settings(s, args, label)) as client:
         client.wait_ready()
         if args.sim:
             summary = _sim_picks(args, calib, client, rule, wanted)
@@ -300,8 +281,9 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
                 det = client.detect(frame)
             if wanted and not det.found:
                 raise Refused(f"no {wanted} on the table (the service did not detect one in frame {det.frame_id})")
-            pose = plan_grasp(det, frame, calib, rule, not args.no_depth)
-            print(json.dumps(_do_pick(robot, pose, calib, args.plan_only)))
+            attempt = attempt_pick(robot, det, frame, calib, rule, not args.no_depth, plan_only=args.plan_only)
+            attempt.raise_if_stopped()
+            print(json.dumps(attempt.to_json()))
         finally:
             robot.close()
     return EXIT_OK
@@ -309,8 +291,8 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
 
 def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
-    rule = _rule(args, s)
-    ss = _stream_settings(s, args)
+    rule = _rule(args, s, args.label)
+    ss = _stream_settings(s, args, args.label)
     with GraspClient(ss) as probe:
         probe.wait_ready()
     robot = connect_backend(s, calib.pick.limb)
@@ -336,9 +318,10 @@ def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
                         calib.pick.max_age_s,
                     )
                     continue
+                attempt = attempt_pick(robot, det, frame, calib, rule, not args.no_depth)
                 try:
-                    pose = plan_grasp(det, frame, calib, rule, not args.no_depth)
-                    print(json.dumps(_do_pick(robot, pose, calib, plan_only=False)), flush=True)
+                    attempt.raise_if_stopped()
+                    print(json.dumps(attempt.to_json()), flush=True)
                     picks += 1
                     settled_ns = time.time_ns()
                 except Refused as e:
@@ -349,30 +332,6 @@ def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
         robot.close()
     print(json.dumps({"picks": picks}))
     return EXIT_OK
-
-
-def _sim_marker_pixels(calib: Calibration) -> np.ndarray:
-    """Render a red marker at each check point in the simulated cell; their pixel centroids (N, 2)."""
-    import pybullet as pb
-
-    from robot.simulation import SimBaxter, SimWorld
-
-    marker_r, red = 0.004, (1.0, 0.0, 0.0, 1.0)
-    world = SimWorld(calib)
-    try:
-        SimBaxter(world, calib.pick.limb)
-        out = []
-        for cp in calib.check_points:
-            vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=marker_r, rgbaColor=red, physicsClientId=world.client)
-            body = pb.createMultiBody(0, -1, vis, list(cp.base), physicsClientId=world.client)
-            rgb, _, _ = world.render()
-            pb.removeBody(body, physicsClientId=world.client)
-            mask = (rgb[:, :, 0] > 200) & (rgb[:, :, 1] < 60) & (rgb[:, :, 2] < 60)
-            ys, xs = np.nonzero(mask)
-            out.append([xs.mean(), ys.mean()] if len(xs) else [np.nan, np.nan])
-        return np.array(out)
-    finally:
-        world.close()
 
 
 def cmd_check(args: argparse.Namespace, s: RobotSettings) -> int:
@@ -388,7 +347,9 @@ def cmd_check(args: argparse.Namespace, s: RobotSettings) -> int:
     base = np.array([cp.base for cp in calib.check_points])
     predicted = project(calib.camera, t, base)
     if args.sim:
-        measured = _sim_marker_pixels(calib)
+        from robot.simulated.markers import marker_pixels
+
+        measured = marker_pixels(calib)
     else:
         measured = np.array([cp.pixel if cp.pixel is not None else (np.nan, np.nan) for cp in calib.check_points])
     points, px_err, m_err = [], [], []
@@ -440,25 +401,10 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {"pick": cmd_pick, "run": cmd_run, "check-calibration": cmd_check}
     try:
         return handlers[args.command](args, s)
-    except CalibrationError as e:
-        LOG.error("%s", e)
-        return EXIT_CONFIG
-    except InsecureSettings as e:
-        LOG.error("security settings: %s; nothing moved", e)
-        return EXIT_CONFIG
-    except ServiceUnavailable as e:
-        LOG.error("grasp service unavailable: %s; nothing moved", e)
-        return EXIT_SERVICE
-    except RobotUnavailable as e:
-        LOG.error("robot unavailable: %s; nothing moved", e)
-        return EXIT_ROBOT
-    except Refused as e:
-        LOG.warning("refused: %s; nothing moved", e)
-        return EXIT_REFUSED
-    except (PickError, RobotError) as e:
-        LOG.error("pick failed: %s", e)
-        return EXIT_FAILED
-
+    except FAILURES_CAUGHT as e:
+        exit_code, level, text = next(f[1:] for f in FAILURES if isinstance(e, f[0]))
+        LOG.log(level, text, e)
+        return exit_code
 
 if __name__ == "__main__":
     raise SystemExit(main())

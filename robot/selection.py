@@ -1,19 +1,25 @@
 """Which grasp to act on: highest score, nearest an object's centroid, inside an object box, or the service's first.
 
 When nothing qualifies the caller gets ``None`` and a warning is logged: no motion follows.
+
+Object requests (``--object`` / ``--say``): the service returns only grasps on the requested object,
+ordered by *its* rule (``--rule``, e.g. ``highest_score``).  The robot's selection then runs on that list
+by one rule, :func:`object_request_rule`: ``best`` (the default) becomes ``first`` -- the service's choice
+stands --, while an explicit ``nearest`` / ``box`` / ``first`` still applies to the object's grasps; the
+centroid / box come from the requested object's detection (``label``).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 
 from robot.detections import Detections
 
-__all__ = ["SelectionRule", "Selected", "select_grasp"]
+__all__ = ["SelectionRule", "Selected", "select_grasp", "object_request_rule"]
 
 LOG = logging.getLogger(__name__)
 
@@ -33,6 +39,12 @@ class SelectionRule:
     label: str | None = None
     min_score: float = 0.0
     max_distance_px: float | None = None
+
+
+def object_request_rule(rule: SelectionRule, wanted: str) -> SelectionRule:
+    """The robot's selection for a request naming the object ``wanted`` (the service's rule chooses first:
+    ``best`` -> ``first``; other modes unchanged; ``label`` = ``wanted``)."""
+    return replace(rule, mode="first" if rule.mode == "best" else rule.mode, label=wanted)
 
 
 @dataclass(frozen=True)

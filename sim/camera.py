@@ -60,16 +60,19 @@ class Intrinsics:
         """The 3x3 camera matrix K."""
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
-    def projection_matrix(self) -> list[float]:
+    def projection_matrix(self, half_pixel: bool = True) -> list[float]:
         """OpenGL projection matrix (column-major 16 floats) for pybullet's TinyRenderer.
 
         TinyRenderer samples pixel column ``i`` at screen x = ``i`` and row ``j``
         at screen y (up) = ``H - 1 - j`` (measured: a sphere's silhouette is off
         by (+0.5, -0.5) px with the plain matrix), so the principal point is moved
         by half a pixel to make pixel ``i`` show the ray through ``i + 0.5``.
+        ``half_pixel=False`` gives the plain matrix (pixel ``i`` shows the ray
+        through ``i``: the robot cell's camera, rendered as its calibration was measured).
         """
         w, h, n, f = self.width, self.height, self.near, self.far
-        cx, cy = self.cx - RENDER_HALF_PIXEL, self.cy + RENDER_HALF_PIXEL
+        shift = RENDER_HALF_PIXEL if half_pixel else 0.0
+        cx, cy = self.cx - shift, self.cy + shift
         m = np.zeros((4, 4))
         m[0, 0] = 2 * self.fx / w
         m[1, 1] = 2 * self.fy / h

@@ -13,7 +13,7 @@ stable when picked objects leave the scene.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -53,8 +53,11 @@ __all__ = [
     "TableSpec",
     "World",
     "apply_noise",
+    "at_rest",
+    "camera_image",
     "load_object",
     "make_scene",
+    "settle",
 ]
 
 TABLE_HALF = (0.35, 0.35, 0.02)
@@ -89,6 +92,57 @@ def load_object(p: BulletClient, o: ObjectSpec, position: Sequence[float], stati
     p.changeDynamics(uid, -1, mass=o.mass, lateralFriction=o.friction, localInertiaDiagonal=inertia,
                      rollingFriction=ROLLING_FRICTION, spinningFriction=SPINNING_FRICTION)
     return uid
+
+
+def at_rest(p: BulletClient, uid: int) -> bool:
+    """Whether body ``uid`` moves slower than ``SETTLE_LINEAR`` m/s and ``SETTLE_ANGULAR`` rad/s."""
+    lin, ang = p.getBaseVelocity(uid)
+    return bool(np.linalg.norm(lin) < SETTLE_LINEAR and np.linalg.norm(ang) < SETTLE_ANGULAR)
+
+
+def settle(p: BulletClient, uids: Iterable[int], max_time: float = SETTLE_MAX_TIME) -> int:
+    """Step ``p`` until every body of ``uids`` is at rest (checked every ``SETTLE_CHECK_EVERY`` steps)
+    or ``max_time`` s of simulated time have passed; returns the steps taken."""
+    uids = list(uids)
+    max_steps = int(max_time / TIME_STEP)
+    steps = 0
+    while steps < max_steps:
+        for _ in range(SETTLE_CHECK_EVERY):
+            p.stepSimulation()
+        steps += SETTLE_CHECK_EVERY
+        if all(at_rest(p, uid) for uid in uids):
+            break
+    return steps
+
+
+def camera_image(
+    p: BulletClient, camera: Camera, light: LightSpec | None = None, half_pixel: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Render ``camera``'s view with TinyRenderer: RGB (H, W, 3) uint8, the raw z-buffer (H, W) float64
+    (``camera.intrinsics.linearise_depth`` turns it into metres) and pybullet's body ids (H, W) int64.
+
+    ``light``: the scene's light (default: pybullet's); ``half_pixel``: see ``Intrinsics.projection_matrix``.
+    """
+    k = camera.intrinsics
+    lighting = {} if light is None else {
+        "lightDirection": list(light.direction),
+        "lightColor": list(light.color),
+        "lightAmbientCoeff": light.ambient,
+        "lightDiffuseCoeff": light.diffuse,
+        "lightSpecularCoeff": light.specular,
+        "shadow": int(light.shadow),
+    }
+    _, _, rgba, zbuf, seg = p.getCameraImage(
+        k.width,
+        k.height,
+        camera.view_matrix(),
+        k.projection_matrix(half_pixel),
+        renderer=pybullet.ER_TINY_RENDERER,
+        **lighting,
+    )
+    rgb = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)[..., :3].copy()
+    zb = np.asarray(zbuf, dtype=np.float64).reshape(k.height, k.width)
+    return rgb, zb, np.asarray(seg, dtype=np.int64).reshape(k.height, k.width)
 
 
 @dataclass
@@ -187,18 +241,7 @@ class World:
 
     def settle(self, max_time: float = SETTLE_MAX_TIME) -> int:
         """Step until every object is at rest (or ``max_time``); returns the steps taken."""
-        max_steps = int(max_time / TIME_STEP)
-        steps = 0
-        while steps < max_steps:
-            self.step(SETTLE_CHECK_EVERY)
-            steps += SETTLE_CHECK_EVERY
-            if all(self._at_rest(uid) for uid in self.object_uids.values()):
-                break
-        return steps
-
-    def _at_rest(self, uid: int) -> bool:
-        lin, ang = self.p.getBaseVelocity(uid)
-        return bool(np.linalg.norm(lin) < SETTLE_LINEAR and np.linalg.norm(ang) < SETTLE_ANGULAR)
+        return settle(self.p, self.object_uids.values(), max_time)
 
     def poses(self) -> dict[int, tuple[tuple[float, ...], tuple[float, ...]]]:
         """Current (position, orientation) of every scene object index."""
@@ -244,24 +287,8 @@ class World:
         assert self.spec is not None and self.gripper is not None
         spec = self.spec
         cam = spec.camera.camera()
-        k = cam.intrinsics
-        lt = spec.light
-        _, _, rgba, zbuf, seg = self.p.getCameraImage(
-            k.width,
-            k.height,
-            cam.view_matrix(),
-            k.projection_matrix(),
-            renderer=pybullet.ER_TINY_RENDERER,
-            lightDirection=list(lt.direction),
-            lightColor=list(lt.color),
-            lightAmbientCoeff=lt.ambient,
-            lightDiffuseCoeff=lt.diffuse,
-            lightSpecularCoeff=lt.specular,
-            shadow=int(lt.shadow),
-        )
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)[..., :3].copy()
-        depth_true = k.linearise_depth(np.asarray(zbuf, dtype=np.float32).reshape(k.height, k.width))
-        seg = np.asarray(seg, dtype=np.int64).reshape(k.height, k.width)
+        rgb, zbuf, seg = camera_image(self.p, cam, spec.light)
+        depth_true = cam.intrinsics.linearise_depth(zbuf.astype(np.float32))
         lut = {uid: i + 1 for i, uid in self.object_uids.items()}
         mask = np.zeros(seg.shape, dtype=np.int32)
         for uid, value in lut.items():

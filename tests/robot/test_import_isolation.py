@@ -33,7 +33,7 @@ def _modules() -> list[str]:
 
 def test_robot_package_never_imports_torch_or_onnxruntime():
     modules = _modules()
-    assert "robot.cli" in modules and "robot.simulation" in modules and "robot.backends.rosbridge" in modules
+    assert "robot.cli" in modules and "robot.simulated.world" in modules and "robot.backends.rosbridge" in modules
     out = subprocess.run(
         [sys.executable, "-c", SCRIPT.format(forbidden=FORBIDDEN, modules=modules)],
         capture_output=True,

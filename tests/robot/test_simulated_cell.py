@@ -20,7 +20,7 @@ SIM_YAML = str(CONFIGS / "sim_fixed_camera.yaml")
 
 def test_baxter_urdf_loads_with_sdk_joint_names(sim_calib):
     from robot.backends.base import joint_names
-    from robot.simulation import SimBaxter, SimWorld
+    from robot.simulated import SimBaxter, SimWorld
 
     world = SimWorld(sim_calib)
     try:
@@ -82,7 +82,7 @@ def test_sim_pick_loop_with_an_oracle_service(capsys):
 def test_hand_camera_renders_from_the_endpoint_pose():
     from robot.calibration import load_calibration
     from robot.pose import backproject_plane, project
-    from robot.simulation import SimBaxter, SimWorld
+    from robot.simulated import SimBaxter, SimWorld
 
     calib = load_calibration(CONFIGS / "baxter_left_hand_camera.yaml")
     world = SimWorld(calib)

@@ -23,8 +23,8 @@ RUN_TIMEOUT_S = 300
 
 
 def test_scene_on_the_cell_table_is_in_view_and_registered(sim_calib):
-    from robot.simulation import SimBaxter, SimWorld
-    from robot.tool_sim import place_tool_scene
+    from robot.simulated import SimBaxter, SimWorld
+    from robot.simulated.tools import place_tool_scene
     from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 
     world, tools = SimWorld(sim_calib), ToolWorld()

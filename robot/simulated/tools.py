@@ -20,40 +20,34 @@ Outcomes per trial: ``delivered`` (the requested tool was held at the hand-over 
 
 from __future__ import annotations
 
-import functools
-import inspect
 import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
 
 from robot.calibration import Calibration, TransformSpec
 from robot.detections import Detections
-from robot.selection import SelectionRule, select_grasp
-from robot.sim_run import PickFailed, attempt_pick
-from robot.simulation import SimBaxter, SimObject, SimWorld, _stdout_to_stderr
-from robot.sources import CallableSource
+from robot.pipeline import NO_GRASP, PickAttempt, attempt_pick
+from robot.selection import SelectionRule, object_request_rule
+from robot.simulated.baxter import SimBaxter
+from robot.simulated.trials import LIFT_SUCCESS_FRACTION, RunConfig, TimedService, count_outcomes, run_summary
+from robot.simulated.world import SimObject, SimWorld, stdout_to_stderr
+from robot.sources import CallableSource, CapturedFrame
 from robot.streaming import ServiceUnavailable
 from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
+from sim.scene import VIEW_MARGIN_PX
 
 __all__ = ["ToolRunConfig", "PlacedObject", "UnknownSimTool", "place_tool_scene", "run_tool_picks"]
 
 LOG = logging.getLogger(__name__)
 MAX_SCENES_PER_TRIAL = 60  # scenes looked at for one trial before giving up
-LIFT_SUCCESS_FRACTION = 0.5  # held = raised by at least half the lift height
-VIEW_MARGIN_PX = 4  # objects touching this border band are cut by the image edge
-MIN_VISIBLE_PIXELS = 150  # ~0.4 cm^2 at the cell camera's 0.5 mm per pixel
-SETTLE_MAX_STEPS = 720  # 3 s of simulated time
-SETTLE_CHECK_EVERY = 12
-SETTLE_LINEAR = 0.005  # m/s
-SETTLE_ANGULAR = 0.05  # rad/s
+CELL_MIN_VISIBLE_PIXELS = 150  # ~0.4 cm^2 at the cell camera's 0.5 mm per pixel (sim's 224^2 views: 30)
+SETTLE_TIME_S = 3.0  # simulated time a rebuilt scene may take to come to rest (sim.scene.settle)
 GRIPPER_DOWN = (0.0, 1.0, 0.0, 0.0)
 # Beside the table, out of the fixed camera's view, reachable by the left arm gripper-down.
 SIM_HANDOVER = TransformSpec(translation=(0.60, 0.62, 0.05), quaternion=GRIPPER_DOWN)
-MS_PER_S = 1000.0
 DELIVERED, WRONG_OBJECT, NOTHING, NOT_FOUND, SERVICE_ERROR = (
     "delivered",
     "wrong_object",
@@ -67,16 +61,13 @@ class UnknownSimTool(ValueError):
     """The requested tool is not one the simulation can build."""
 
 
-@dataclass(frozen=True)
-class ToolRunConfig:
-    """``wanted`` tool class; ``trials``; held-out scenes from ``start``; ``absent`` fraction of trials."""
+@dataclass(frozen=True, kw_only=True)
+class ToolRunConfig(RunConfig):
+    """``wanted`` tool class; held-out scenes from ``start``; ``absent`` fraction of trials."""
 
     wanted: str
-    trials: int = 20
-    seed: int = 0
     start: int = HELDOUT_TOOL_SCENE_START
     absent: float = ABSENT_TOOL_FRACTION
-    use_depth: bool = True
 
 
 @dataclass
@@ -89,19 +80,6 @@ class PlacedObject:
     rest_z: float = 0.0
 
 
-class _Client:
-    """``sim.tools.build_tool`` wants a ``BulletClient``: pybullet's functions bound to the cell's client."""
-
-    def __init__(self, client: int) -> None:
-        self._client = client
-
-    def __getattr__(self, name: str):
-        attr = getattr(pb, name)
-        if inspect.isbuiltin(attr):
-            return functools.partial(attr, physicsClientId=self._client)
-        return attr
-
-
 def _build(world: SimWorld, spec) -> list[PlacedObject]:
     """Create the scene's objects on the cell's table (poses shifted from the sim table to the cell's)."""
     from sim.scene import load_object
@@ -109,7 +87,7 @@ def _build(world: SimWorld, spec) -> list[PlacedObject]:
     from sim.tool_scenes import is_tool
     from sim.tools import build_tool
 
-    client = _Client(world.client)
+    client = world.p
     centre = world.table_centre()
     offset = np.array([centre[0], centre[1], world.table_top - TABLE_Z])
     placed = []
@@ -125,22 +103,6 @@ def _build(world: SimWorld, spec) -> list[PlacedObject]:
     return placed
 
 
-def _settle(world: SimWorld, placed: list[PlacedObject]) -> None:
-    for _ in range(0, SETTLE_MAX_STEPS, SETTLE_CHECK_EVERY):
-        world.step(SETTLE_CHECK_EVERY)
-        if all(_at_rest(world, o.body) for o in placed):
-            return
-
-
-def _at_rest(world: SimWorld, body: int) -> bool:
-    lin, ang = pb.getBaseVelocity(body, physicsClientId=world.client)
-    return bool(np.linalg.norm(lin) < SETTLE_LINEAR and np.linalg.norm(ang) < SETTLE_ANGULAR)
-
-
-def _z(world: SimWorld, body: int) -> float:
-    return float(pb.getBasePositionAndOrientation(body, physicsClientId=world.client)[0][2])
-
-
 def place_tool_scene(world: SimWorld, spec) -> list[PlacedObject]:
     """Rebuild a settled tool scene (:class:`sim.tool_scenes.ToolSceneSpec`) on the cell's table.
 
@@ -148,7 +110,7 @@ def place_tool_scene(world: SimWorld, spec) -> list[PlacedObject]:
     the kept objects are registered in ``world.objects`` (so ``clear_objects`` removes them).
     """
     placed = _build(world, spec)
-    _settle(world, placed)
+    world.settle([o.body for o in placed], SETTLE_TIME_S)
     seg = world.segmentation()
     border = np.ones(seg.shape, dtype=bool)
     border[VIEW_MARGIN_PX:-VIEW_MARGIN_PX, VIEW_MARGIN_PX:-VIEW_MARGIN_PX] = False
@@ -156,20 +118,20 @@ def place_tool_scene(world: SimWorld, spec) -> list[PlacedObject]:
     keep = []
     for o in placed:
         visible = int(np.count_nonzero(seg == o.body))
-        if visible >= MIN_VISIBLE_PIXELS and o.body not in cut and _z(world, o.body) > world.table_top:
+        if visible >= CELL_MIN_VISIBLE_PIXELS and o.body not in cut and world.base_z(o.body) > world.table_top:
             keep.append(o)
         else:
-            pb.removeBody(o.body, physicsClientId=world.client)
+            world.p.removeBody(o.body)
     if len(keep) < len(placed):
-        _settle(world, keep)
+        world.settle([o.body for o in keep], SETTLE_TIME_S)
     for o in keep:
-        o.rest_z = _z(world, o.body)
+        o.rest_z = world.base_z(o.body)
         world.objects.append(SimObject(o.body, -1, o.rest_z))
     return keep
 
 
 def _held(world: SimWorld, placed: list[PlacedObject], lift_height: float) -> list[PlacedObject]:
-    return [o for o in placed if _z(world, o.body) - o.rest_z > LIFT_SUCCESS_FRACTION * lift_height]
+    return [o for o in placed if world.base_z(o.body) - o.rest_z > LIFT_SUCCESS_FRACTION * lift_height]
 
 
 def _with_handover(calib: Calibration) -> Calibration:
@@ -200,16 +162,13 @@ def _scene_for(tool_world, world: SimWorld, wanted: str, present: bool, first: i
     )
 
 
-def _summary(records: list[dict], cfg: ToolRunConfig, model: tuple[str, str], service_ms: list[float]) -> dict:
+def _summary(records: list[dict], cfg: ToolRunConfig, service: TimedService) -> dict:
     present = [r for r in records if r["present"]]
     absent = [r for r in records if not r["present"]]
 
     def rate(rs: list[dict], outcome: str) -> float | None:
         return round(sum(r["outcome"] == outcome for r in rs) / len(rs), 4) if rs else None
 
-    outcomes: dict[str, int] = {}
-    for r in records:
-        outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
     return {
         "object": cfg.wanted,
         "trials": len(records),
@@ -222,27 +181,22 @@ def _summary(records: list[dict], cfg: ToolRunConfig, model: tuple[str, str], se
         "absent_trials": len(absent),
         "absent_warned_rate": rate(absent, NOT_FOUND),
         "absent_moved": sum(r["moved"] for r in absent),
-        "outcomes": outcomes,
+        "outcomes": count_outcomes(records),
         "scenes": f"sim.tool_scenes heldout {cfg.start}+ (distractors random_urdfs 000-899)",
-        "model": model[0],
-        "model_version": model[1],
-        "depth": cfg.use_depth,
-        "seed": cfg.seed,
-        "service_ms_mean": round(float(np.mean(service_ms)), 1) if service_ms else None,
-        "trial_s_mean": round(float(np.mean([r["seconds"] for r in records])), 2) if records else None,
-        "records": records,
+        **run_summary(records, service, cfg.use_depth, cfg.seed),
     }
 
 
 def run_tool_picks(
     calib: Calibration,
-    detect,
+    detect: Callable[[CapturedFrame], Detections],
     cfg: ToolRunConfig,
     rule: SelectionRule | None = None,
     warn: Callable[[str], None] | None = None,
 ) -> dict:
     """Run ``cfg.trials`` "fetch the ``cfg.wanted``" trials; ``detect(CapturedFrame) -> Detections`` is the
-    service asked for that object; ``warn(text)`` shows the operator a not-found warning (default: logged).
+    service asked for that object; ``rule`` the robot's selection (default: :func:`object_request_rule`'s);
+    ``warn(text)`` shows the operator a not-found warning (default: logged).
     Returns a JSON-able summary with per-trial records."""
     warn = warn or LOG.warning
     from sim.tool_scenes import ToolWorld
@@ -250,25 +204,24 @@ def run_tool_picks(
 
     if cfg.wanted not in TOOL_CLASSES:
         raise UnknownSimTool(f"the simulation has no {cfg.wanted!r}; it builds {', '.join(TOOL_CLASSES)}")
-    rule = rule or SelectionRule(mode="first", label=cfg.wanted)
+    rule = rule or object_request_rule(SelectionRule(), cfg.wanted)
     calib = _with_handover(calib)
     rng = np.random.default_rng(cfg.seed)
+    service = TimedService(detect)
     world = SimWorld(calib, seed=cfg.seed)
-    with _stdout_to_stderr():  # pybullet's C code prints on stdout: keep it for the JSON report
+    with stdout_to_stderr():  # pybullet's C code prints on stdout: keep it for the JSON report
         tool_world = ToolWorld()
     try:
         robot = SimBaxter(world, calib.pick.limb)
         robot.enable()
         source = CallableSource(world.render, name="sim-camera")
         records: list[dict] = []
-        service_ms: list[float] = []
-        model = ("", "")
         next_scene = cfg.start
         for i in range(cfg.trials):
             t0 = time.monotonic()
             present = not bool(rng.random() < cfg.absent)
             robot.go_home()
-            with _stdout_to_stderr():
+            with stdout_to_stderr():
                 index, placed = _scene_for(tool_world, world, cfg.wanted, present, next_scene)
             next_scene = index + 1
             frame = source.read()
@@ -281,15 +234,12 @@ def run_tool_picks(
                 "on_table": [o.cls or o.name for o in placed],
                 "lifted": [],
             }
-            ts = time.monotonic()
             try:
-                det: Detections = detect(frame)
+                det = service(frame)
             except ServiceUnavailable as e:  # one failed request does not end the run
                 rec.update(outcome=SERVICE_ERROR, reason=str(e), moved=False, seconds=round(time.monotonic() - t0, 2))
                 records.append(rec)
                 continue
-            service_ms.append((time.monotonic() - ts) * MS_PER_S)
-            model = (det.model, det.model_version)
             rec["found"] = det.found
             rec["detected"] = [{"class": o.label, "score": round(o.score, 3)} for o in det.objects]
             rec["rule"] = det.rule
@@ -297,34 +247,29 @@ def run_tool_picks(
                 rec["outcome"], rec["warning"] = NOT_FOUND, f"no {cfg.wanted} on the table"
                 warn(f"trial {i}: {rec['warning']} (the service did not detect one); not moving")
             else:
-                rec.update(_attempt(world, robot, calib, det, frame, rule, cfg, placed))
+                rec.update(_fetch(world, robot, calib, det, frame, rule, cfg, placed))
             rec["moved"] = robot.motions != motions
             rec["seconds"] = round(time.monotonic() - t0, 2)
             LOG.info("trial %d: %s", i, rec)
             records.append(rec)
-        return _summary(records, cfg, model, service_ms)
+        return _summary(records, cfg, service)
     finally:
         tool_world.close()
         world.close()
 
 
-def _attempt(
+def _fetch(
     world: SimWorld,
     robot: SimBaxter,
     calib: Calibration,
     det: Detections,
-    frame,
+    frame: CapturedFrame,
     rule: SelectionRule,
     cfg: ToolRunConfig,
     placed: list[PlacedObject],
 ) -> dict:
-    """Select, plan and execute one pick; what was held at the hand-over pose decides the outcome."""
+    """One pass through the pick pipeline; what was held at the hand-over pose decides the outcome."""
     lift = calib.pick.lift_height
-    out: dict = {}
-    sel = select_grasp(det, rule)
-    if sel is None:
-        return {"outcome": NOTHING, "stage": "no_grasp"}
-    out["score"] = round(sel.score, 4)
     held: list[PlacedObject] = []
     at_lift: list[PlacedObject] = []
 
@@ -334,11 +279,14 @@ def _attempt(
         elif step == "handover":
             held.extend(_held(world, placed, lift))
 
-    try:
-        report = attempt_pick(robot, world, calib, frame, det, sel, cfg.use_depth, out, on_step=look)
-        stage = "dropped" if report.holding else "missed"
-    except PickFailed as e:
-        stage, out["reason"] = e.stage, str(e)
+    attempt = attempt_pick(robot, det, frame, calib, rule, cfg.use_depth, on_step=look)
+    if attempt.stage == NO_GRASP:
+        return {"outcome": NOTHING, "stage": NO_GRASP}
+    out = _attempt_record(attempt)
+    if attempt.done:
+        stage = "dropped" if attempt.report is not None and attempt.report.holding else "missed"
+    else:
+        stage = attempt.stage
         if not held:
             held.extend(_held(world, placed, lift))
     names = [o.cls or o.name for o in held]
@@ -350,4 +298,16 @@ def _attempt(
         out["outcome"] = WRONG_OBJECT
     else:
         out["outcome"], out["stage"] = NOTHING, stage
+    return out
+
+
+def _attempt_record(attempt: PickAttempt) -> dict:
+    """The chosen grasp's score, the pose's opening and why the attempt stopped, as recorded."""
+    out: dict = {}
+    if attempt.selected is not None:
+        out["score"] = round(attempt.selected.score, 4)
+    if attempt.pose is not None:
+        out["opening_m"] = round(attempt.pose.opening, 4)
+    if not attempt.done:
+        out["reason"] = attempt.reason
     return out

@@ -1,0 +1,103 @@
+"""``robot pick --sim``: render -> service -> the pick pipeline (select, pose, safety, IK, grasp, lift), many trials."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot.calibration import Calibration
+from robot.detections import Detections
+from robot.pipeline import EXECUTED, NO_GRASP, attempt_pick
+from robot.selection import SelectionRule
+from robot.simulated.baxter import SimBaxter
+from robot.simulated.trials import LIFT_SUCCESS_FRACTION, RunConfig, TimedService, count_outcomes, run_summary
+from robot.simulated.world import SimWorld
+from robot.sources import CallableSource, CapturedFrame
+from robot.streaming import ServiceUnavailable
+from sim.objects import EVAL_IDS
+
+__all__ = ["SimRunConfig", "run_sim_picks"]
+
+LOG = logging.getLogger(__name__)
+CUBE_URDF = "cube_small.urdf"
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimRunConfig(RunConfig):
+    objects: str = "held-out"  # or "cubes"
+
+
+def run_sim_picks(
+    calib: Calibration,
+    detect: Callable[[CapturedFrame], Detections],
+    cfg: SimRunConfig,
+    rule: SelectionRule | None = None,
+) -> dict:
+    """Run ``cfg.trials`` single-object picks; ``detect(CapturedFrame) -> Detections`` is the service.
+
+    Returns a JSON-able summary with the success rate and per-trial records.
+    """
+    rule = rule or SelectionRule()
+    service = TimedService(detect)
+    world = SimWorld(calib, seed=cfg.seed)
+    try:
+        robot = SimBaxter(world, calib.pick.limb)
+        robot.enable()
+        source = CallableSource(world.render, name="sim-camera")
+        rng = np.random.default_rng(cfg.seed)
+        indices = rng.permutation(np.array(EVAL_IDS))
+        records = []
+        for i in range(cfg.trials):
+            t0 = time.monotonic()
+            world.clear_objects()
+            robot.go_home()
+            index = int(indices[i % len(indices)])
+            obj = world.spawn_object(index, path=CUBE_URDF if cfg.objects == "cubes" else None)
+            frame = source.read()
+            rec = {
+                "trial": i,
+                "object": CUBE_URDF if cfg.objects == "cubes" else f"random_urdfs/{index:03d}",
+                "success": False,
+            }
+            try:
+                det = service(frame)
+            except ServiceUnavailable as e:  # one failed request does not end the run
+                rec.update(outcome="service_error", reason=str(e), seconds=round(time.monotonic() - t0, 2))
+                records.append(rec)
+                continue
+            rec["candidates"] = len(det)
+            attempt = attempt_pick(robot, det, frame, calib, rule, cfg.use_depth)
+            if attempt.selected is not None:
+                rec["score"] = round(attempt.selected.score, 4)
+            if attempt.pose is not None:
+                rec["opening_m"] = round(attempt.pose.opening, 4)
+            if attempt.stage == NO_GRASP:
+                rec["outcome"] = NO_GRASP
+            elif attempt.stage == EXECUTED:
+                gain = world.object_height_gain(obj)
+                rec["lifted_m"] = round(gain, 4)
+                rec["success"] = bool(gain > LIFT_SUCCESS_FRACTION * calib.pick.lift_height)
+                holding = attempt.report is not None and attempt.report.holding
+                rec["outcome"] = "lifted" if rec["success"] else ("dropped" if holding else "missed")
+            else:
+                rec["outcome"], rec["reason"] = attempt.stage, attempt.reason
+            rec["seconds"] = round(time.monotonic() - t0, 2)
+            LOG.info("trial %d: %s", i, rec)
+            records.append(rec)
+        successes = sum(r["success"] for r in records)
+        return {
+            "trials": len(records),
+            "successes": successes,
+            "success_rate": round(successes / max(1, len(records)), 4),
+            "outcomes": count_outcomes(records),
+            "objects": "cube_small"
+            if cfg.objects == "cubes"
+            else f"random_urdfs {EVAL_IDS.start}-{EVAL_IDS.stop - 1} (held out)",
+            **run_summary(records, service, cfg.use_depth, cfg.seed),
+        }
+    finally:
+        world.close()
