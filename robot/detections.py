@@ -1,4 +1,7 @@
-"""Service results as plain arrays (``grasp_rpc.v1.GraspResult`` -> :class:`Detections`)."""
+"""Service results as plain arrays: ``grasp_rpc.v1.GraspResult`` -> :class:`GraspCandidates`.
+
+One frame's ranked grasp candidates (and the objects the service detected, :class:`DetectedObject`).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["DetectedObject", "Detections", "from_result"]
+__all__ = ["DetectedObject", "GraspCandidates", "from_result"]
 
 NS_PER_S = 1e9
 
@@ -27,7 +30,7 @@ class DetectedObject:
 
 
 @dataclass(frozen=True)
-class Detections:
+class GraspCandidates:
     """Ranked grasps of one frame: ``rects (ndarray[N, 5])`` frame pixels, ``scores (ndarray[N])``."""
 
     frame_id: int
@@ -53,8 +56,8 @@ class Detections:
         return len(self.scores)
 
 
-def from_result(result, received_ns: int | None = None) -> Detections:
-    """A ``grasp.v1.GraspResult`` message -> :class:`Detections`."""
+def from_result(result, received_ns: int | None = None) -> GraspCandidates:
+    """A ``grasp.v1.GraspResult`` message -> :class:`GraspCandidates`."""
     rects = np.array(
         [[g.center.x, g.center.y, g.width, g.height, g.angle] for g in result.grasps], dtype=np.float64
     ).reshape(-1, 5)
@@ -64,7 +67,7 @@ def from_result(result, received_ns: int | None = None) -> Detections:
         for o in result.objects
         if len(o.box) == 4
     )
-    return Detections(
+    return GraspCandidates(
         frame_id=int(result.frame_id),
         capture_time_ns=int(result.capture_time_ns),
         rects=rects,

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from robot.backends.base import BaxterBackend, RobotError
 from robot.calibration import Calibration
-from robot.pose import GraspPose
+from robot.pose import GripperPose
 
 __all__ = ["PickError", "PickPlan", "PickReport", "plan_pick", "execute_pick"]
 
@@ -28,7 +28,7 @@ class PickError(RobotError):
 
 @dataclass(frozen=True)
 class PickPlan:
-    grasp: GraspPose
+    grasp: GripperPose
     joints: dict[str, dict[str, float]]
     open_percent: float
 
@@ -43,7 +43,7 @@ class PickReport:
         return {"ok": self.ok, "holding": self.holding, "steps": self.steps}
 
 
-def plan_pick(backend: BaxterBackend, pose: GraspPose, calib: Calibration) -> PickPlan:
+def plan_pick(backend: BaxterBackend, pose: GripperPose, calib: Calibration) -> PickPlan:
     """IK for hover, grasp, lift (and hand-over); :class:`PickError` if any is unreachable."""
     targets = {
         "hover": pose.shifted(calib.pick.hover_height),

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 from robot.backends.base import BaxterBackend
 from robot.calibration import Calibration, CalibrationError
-from robot.detections import Detections
+from robot.detections import GraspCandidates
 from robot.pick import PickError, PickPlan, PickReport, execute_pick, plan_pick
-from robot.pose import GraspPose, PoseError, grasp_to_pose
+from robot.pose import GripperPose, PoseError, grasp_to_pose
 from robot.safety import SafetyError, check_pose
 from robot.selection import Selected, SelectionRule, select_grasp
 from robot.sources import CapturedFrame
@@ -49,7 +49,7 @@ class PickAttempt:
     stage: str
     reason: str = ""
     selected: Selected | None = None
-    pose: GraspPose | None = None
+    pose: GripperPose | None = None
     plan: PickPlan | None = None
     report: PickReport | None = None
 
@@ -75,7 +75,7 @@ class PickAttempt:
 
 def attempt_pick(
     robot: BaxterBackend,
-    det: Detections,
+    det: GraspCandidates,
     frame: CapturedFrame,
     calib: Calibration,
     rule: SelectionRule,

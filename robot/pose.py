@@ -20,7 +20,7 @@ import numpy as np
 from robot.calibration import Calibration, CameraSpec
 from robot.transforms import apply_transform, invert_transform, quat_from_euler
 
-__all__ = ["GraspPose", "PoseError", "project", "pixel_rays", "backproject_plane", "grasp_to_pose"]
+__all__ = ["GripperPose", "PoseError", "project", "pixel_rays", "backproject_plane", "grasp_to_pose"]
 
 BASE_FRAME = "base"
 DEPTH_WINDOW_FRACTION = 0.25  # half-size of the depth patch, as a fraction of the jaw size
@@ -34,7 +34,7 @@ class PoseError(ValueError):
 
 
 @dataclass(frozen=True)
-class GraspPose:
+class GripperPose:
     """A top-down gripper pose in ``base``: endpoint position (3,), quaternion (4,), opening (m)."""
 
     position: np.ndarray
@@ -49,11 +49,11 @@ class GraspPose:
     finger_points: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     depth_source: str = "table"
 
-    def shifted(self, dz: float) -> GraspPose:
+    def shifted(self, dz: float) -> GripperPose:
         """The same pose ``dz`` metres higher (hover, lift)."""
         p = np.array(self.position, dtype=np.float64)
         p[2] += dz
-        return GraspPose(
+        return GripperPose(
             p,
             self.orientation,
             self.opening,
@@ -157,8 +157,8 @@ def grasp_to_pose(
     depth: np.ndarray | None = None,
     score: float = 0.0,
     stamp_ns: int = 0,
-) -> GraspPose:
-    """A grasp rectangle (5,) in frame pixels -> :class:`GraspPose` in base.
+) -> GripperPose:
+    """A grasp rectangle (5,) in frame pixels -> :class:`GripperPose` in base.
 
     ``depth`` (H, W): metres (float) or ``camera.depth_scale`` units (integer), registered to the image.
     """
@@ -188,7 +188,7 @@ def grasp_to_pose(
     grip = calib.gripper
     tip_z = max(surface_z - grip.finger_depth, calib.table_height + grip.table_clearance)
     position = np.array([centre[0], centre[1], tip_z])
-    return GraspPose(
+    return GripperPose(
         position=position,
         orientation=quat_from_euler(math.pi, 0.0, yaw),
         opening=float(np.linalg.norm(d[:2])),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from robot.calibration import Calibration
-from robot.pose import GraspPose
+from robot.pose import GripperPose
 
 __all__ = ["SafetyError", "check_pose", "check_age"]
 
@@ -20,7 +20,7 @@ def check_age(age_s: float, max_age_s: float) -> None:
         raise SafetyError(f"grasp stamped {-age_s:.3f} s in the future: check the clocks")
 
 
-def check_pose(pose: GraspPose, calib: Calibration, age_s: float | None = None) -> None:
+def check_pose(pose: GripperPose, calib: Calibration, age_s: float | None = None) -> None:
     """Raise :class:`SafetyError` unless the grasp, hover and lift poses are safe to command."""
     if age_s is not None:
         check_age(age_s, calib.pick.max_age_s)

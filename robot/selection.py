@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from robot.detections import Detections
+from robot.detections import GraspCandidates
 
 __all__ = ["SelectionRule", "Selected", "select_grasp", "object_request_rule"]
 
@@ -57,7 +57,7 @@ class Selected:
     reason: str
 
 
-def _object_region(det: Detections, rule: SelectionRule) -> tuple[tuple | None, tuple | None, str | None]:
+def _object_region(det: GraspCandidates, rule: SelectionRule) -> tuple[tuple | None, tuple | None, str | None]:
     """Centroid and box for the rule, from the rule or the detected object; error text if missing."""
     if rule.label is None:
         return rule.centroid, rule.box, None
@@ -68,7 +68,7 @@ def _object_region(det: Detections, rule: SelectionRule) -> tuple[tuple | None, 
     return obj.centroid, obj.box, None
 
 
-def select_grasp(det: Detections, rule: SelectionRule = SelectionRule()) -> Selected | None:
+def select_grasp(det: GraspCandidates, rule: SelectionRule = SelectionRule()) -> Selected | None:
     """Apply ``rule`` to one frame's grasps; ``None`` (with a warning) when nothing qualifies."""
     centroid, box, err = _object_region(det, rule)
     if err:

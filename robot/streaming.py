@@ -25,7 +25,7 @@ from pathlib import Path
 import grpc
 
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
-from robot.detections import Detections, from_result
+from robot.detections import GraspCandidates, from_result
 from robot.sources import CapturedFrame, FrameSource, encode_image
 
 __all__ = ["StreamSettings", "ServiceUnavailable", "UnansweredFrame", "InsecureSettings", "GraspClient",
@@ -136,7 +136,7 @@ def _not_reachable(s: StreamSettings) -> str:
     return f"grasp service at {s.target} not reachable{why} within {s.connect_timeout_s} s"
 
 
-def answers(det: Detections, frame: CapturedFrame) -> bool:
+def answers(det: GraspCandidates, frame: CapturedFrame) -> bool:
     """Whether ``det`` is the result of ``frame``: its frame id and capture time echoed."""
     return det.frame_id == frame.frame_id and det.capture_time_ns == frame.stamp_ns
 
@@ -170,7 +170,7 @@ class GraspClient:
         except grpc.FutureTimeoutError as e:
             raise ServiceUnavailable(_not_reachable(self.settings)) from e
 
-    def detect(self, frame: CapturedFrame) -> Detections:
+    def detect(self, frame: CapturedFrame) -> GraspCandidates:
         """One frame -> its ranked grasps; :class:`UnansweredFrame` if the result is another frame's."""
         try:
             result = self._stub.Detect(
@@ -210,7 +210,7 @@ class StreamStats:
 class CameraStream:
     """One ``DetectStream`` for one camera, kept alive in a background thread.
 
-    ``latest(max_age_s)`` returns ``(Detections, CapturedFrame)`` of the newest result
+    ``latest(max_age_s)`` returns ``(GraspCandidates, CapturedFrame)`` of the newest result
     whose frame is at most ``max_age_s`` old, else ``None``.
     """
 
@@ -225,7 +225,7 @@ class CameraStream:
         self._source_done = threading.Event()
         self._cond = threading.Condition()
         self._pending: dict[int, tuple[CapturedFrame, float]] = {}
-        self._latest: tuple[Detections, CapturedFrame] | None = None
+        self._latest: tuple[GraspCandidates, CapturedFrame] | None = None
         self._call = None
         self._cancel_reason = ""
         self._thread = threading.Thread(target=self._run, name=f"stream-{self.name}", daemon=True)
@@ -251,7 +251,7 @@ class CameraStream:
         """The source ended and every sent frame was answered (or the stream closed)."""
         return self._exhausted.is_set()
 
-    def latest(self, max_age_s: float) -> tuple[Detections, CapturedFrame] | None:
+    def latest(self, max_age_s: float) -> tuple[GraspCandidates, CapturedFrame] | None:
         """Newest result not older than ``max_age_s`` (by capture time), else ``None``."""
         with self._cond:
             item = self._latest
@@ -262,7 +262,7 @@ class CameraStream:
             return None
         return item
 
-    def wait_result(self, after_frame: int = 0, timeout_s: float = 5.0) -> tuple[Detections, CapturedFrame] | None:
+    def wait_result(self, after_frame: int = 0, timeout_s: float = 5.0) -> tuple[GraspCandidates, CapturedFrame] | None:
         """Block until a result for a frame newer than ``after_frame`` arrives (or the timeout)."""
         with self._cond:
             self._cond.wait_for(

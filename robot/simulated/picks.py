@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot.calibration import Calibration
-from robot.detections import Detections
+from robot.detections import GraspCandidates
 from robot.pipeline import EXECUTED, NO_GRASP, attempt_pick
 from robot.selection import SelectionRule
 from robot.simulated.baxter import SimBaxter
@@ -33,11 +33,11 @@ class SimRunConfig(RunConfig):
 
 def run_sim_picks(
     calib: Calibration,
-    detect: Callable[[CapturedFrame], Detections],
+    detect: Callable[[CapturedFrame], GraspCandidates],
     cfg: SimRunConfig,
     rule: SelectionRule | None = None,
 ) -> dict:
-    """Run ``cfg.trials`` single-object picks; ``detect(CapturedFrame) -> Detections`` is the service.
+    """Run ``cfg.trials`` single-object picks; ``detect(CapturedFrame) -> GraspCandidates`` is the service.
 
     Returns a JSON-able summary with the success rate and per-trial records.
     """

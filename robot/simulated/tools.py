@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot.calibration import Calibration, TransformSpec
-from robot.detections import Detections
+from robot.detections import GraspCandidates
 from robot.pipeline import NO_GRASP, PickAttempt, attempt_pick
 from robot.selection import SelectionRule, object_request_rule
 from robot.simulated.baxter import SimBaxter
@@ -189,12 +189,12 @@ def _summary(records: list[dict], cfg: ToolRunConfig, service: TimedService) -> 
 
 def run_tool_picks(
     calib: Calibration,
-    detect: Callable[[CapturedFrame], Detections],
+    detect: Callable[[CapturedFrame], GraspCandidates],
     cfg: ToolRunConfig,
     rule: SelectionRule | None = None,
     warn: Callable[[str], None] | None = None,
 ) -> dict:
-    """Run ``cfg.trials`` "fetch the ``cfg.wanted``" trials; ``detect(CapturedFrame) -> Detections`` is the
+    """Run ``cfg.trials`` "fetch the ``cfg.wanted``" trials; ``detect(CapturedFrame) -> GraspCandidates`` is the
     service asked for that object; ``rule`` the robot's selection (default: :func:`object_request_rule`'s);
     ``warn(text)`` shows the operator a not-found warning (default: logged).
     Returns a JSON-able summary with per-trial records."""
@@ -262,7 +262,7 @@ def _fetch(
     world: SimWorld,
     robot: SimBaxter,
     calib: Calibration,
-    det: Detections,
+    det: GraspCandidates,
     frame: CapturedFrame,
     rule: SelectionRule,
     cfg: ToolRunConfig,

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.detections import Detections
+from robot.detections import GraspCandidates
 from robot.sources import CapturedFrame
 
 __all__ = ["RunConfig", "TimedService", "count_outcomes", "run_summary", "LIFT_SUCCESS_FRACTION"]
@@ -27,15 +27,15 @@ class RunConfig:
 
 
 class TimedService:
-    """``detect(CapturedFrame) -> Detections`` (the service), timing every answered request and
+    """``detect(CapturedFrame) -> GraspCandidates`` (the service), timing every answered request and
     remembering the model that answered; :class:`robot.streaming.ServiceUnavailable` passes through."""
 
-    def __init__(self, detect: Callable[[CapturedFrame], Detections]) -> None:
+    def __init__(self, detect: Callable[[CapturedFrame], GraspCandidates]) -> None:
         self.detect = detect
         self.service_ms: list[float] = []
         self.model: tuple[str, str] = ("", "")
 
-    def __call__(self, frame: CapturedFrame) -> Detections:
+    def __call__(self, frame: CapturedFrame) -> GraspCandidates:
         ts = time.monotonic()
         det = self.detect(frame)
         self.service_ms.append((time.monotonic() - ts) * MS_PER_S)

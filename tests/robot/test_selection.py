@@ -7,13 +7,13 @@ import logging
 import numpy as np
 import pytest
 
-from robot.detections import DetectedObject, Detections
+from robot.detections import DetectedObject, GraspCandidates
 from robot.selection import SelectionRule, select_grasp
 
 
-def _det(objects=()) -> Detections:
+def _det(objects=()) -> GraspCandidates:
     rects = np.array([[100, 100, 40, 20, 0.0], [300, 200, 40, 20, 0.5], [500, 300, 40, 20, -0.5]], float)
-    return Detections(
+    return GraspCandidates(
         frame_id=7, capture_time_ns=0, rects=rects, scores=np.array([0.5, 0.9, 0.7]), objects=tuple(objects)
     )
 
@@ -58,7 +58,7 @@ def test_nothing_qualifies_warns(caplog):
     with caplog.at_level(logging.WARNING):
         assert select_grasp(_det(), SelectionRule("box", box=(0, 0, 10, 10))) is None
         assert select_grasp(_det(), SelectionRule(min_score=0.95)) is None
-        empty = Detections(1, 0, np.zeros((0, 5)), np.zeros(0))
+        empty = GraspCandidates(1, 0, np.zeros((0, 5)), np.zeros(0))
         assert select_grasp(empty) is None
     assert caplog.text.count("no grasp qualifies") == 3
 
