@@ -30,7 +30,7 @@ from robot.pose import backproject_plane, project
 from robot.selection import SelectionRule, object_request_rule
 from robot.settings import RobotSettings
 from robot.sources import FrameSource, RosTopicSource, open_source
-from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable, StreamSettings
+from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable
 from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
 
 __all__ = ["main", "build_parser"]
@@ -74,8 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--select",
             choices=["best", "nearest", "box", "first"],
-            default="best",
-            help="best score, nearest --centroid, inside --box, or the service's first (its rule's choice)",
+            help="best score (default), nearest --centroid, inside --box, or the service's first (its rule's choice)",
         )
         p.add_argument("--centroid", type=lambda s: _floats(s, 2), help="x,y pixels (for --select nearest)")
         p.add_argument("--box", type=lambda s: _floats(s, 4), help="x0,y0,x1,y1 pixels (for --select box)")
@@ -86,13 +85,18 @@ def build_parser() -> argparse.ArgumentParser:
             help="with --object/--say/--label: the service's grasp rule on the object (default: its default, "
             "highest_score)",
         )
-        p.add_argument("--min-score", type=float, default=0.0)
-        p.add_argument("--no-depth", action="store_true", help="ignore depth images: use the table plane")
+        p.add_argument("--min-score", type=float, help="grasps below this score never qualify (default 0)")
+        p.add_argument(
+            "--no-depth",
+            dest="use_depth",
+            action="store_false",
+            default=None,
+            help="ignore depth images: use the table plane",
+        )
         p.add_argument(
             "--scale",
             type=float,
-            default=0.0,
-            help="network px per camera px sent to the service (0: its default, 0.7 for Cornell-like)",
+            help="network px per camera px sent to the service (0, the default: its default, 0.7 for Cornell-like)",
         )
 
     pick = sub.add_parser("pick", help="one pick (or --sim trials)")
@@ -133,53 +137,25 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _settings(args: argparse.Namespace, base: RobotSettings) -> RobotSettings:
-    over = {
-        k: getattr(args, k)
-        for k in ("service", "model", "backend", "rosbridge", "ros_master_uri", "rule")
-        if getattr(args, k, None) is not None
-    }
-    return base.model_copy(update=over)
+def settings_from_flags(args: argparse.Namespace) -> RobotSettings:
+    """The program's one settings object: :class:`RobotSettings` (defaults, ``ROBOT_*``) with every flag that
+    was given mapped onto the field of the same name."""
+    given = {k: v for k, v in vars(args).items() if k in RobotSettings.model_fields and v is not None}
+    return RobotSettings(**given)
 
 
-def _stream_settings(s: RobotSettings, args: argparse.Namespace, label: str | None) -> StreamSettings:
-    return StreamSettings(
-        target=s.service,
-        model=s.model,
-        top_k=s.top_k,
-        min_score=args.min_score,
-        object=label or "",
-        rule=s.rule if label else "",
-        scale=args.scale,
-        detect_timeout_s=s.detect_timeout_s,
-        connect_timeout_s=s.connect_timeout_s,
-        ca_file=str(s.service_ca_file or ""),
-        cert_file=str(s.client_cert_file or ""),
-        key_file=str(s.client_key_file or ""),
-        server_name=s.service_name,
-        token=_token(s),
-    )
-
-
-def _token(s: RobotSettings) -> str:
-    try:
-        return s.bearer_token()
-    except OSError as e:
-        raise InsecureSettings(f"token_file {s.token_file}: {e.strerror or e}") from None
-
-
-def _rule(args: argparse.Namespace, s: RobotSettings, label: str | None) -> SelectionRule:
-    """The robot's selection rule from the flags (``label``: ``--label``, or the requested object)."""
+def _rule(s: RobotSettings, label: str | None) -> SelectionRule:
+    """The robot's selection rule from the settings (``label``: ``--label``, or the requested object)."""
     if s.rule:
         if s.rule not in RULES:
             raise CalibrationError(f"rule must be one of {list(RULES)}, got {s.rule!r}")
         if not label:
             raise CalibrationError(f"--rule {s.rule} applies to object requests: give --object, --say or --label")
-    if args.select == "nearest" and args.centroid is None and label is None:
+    if s.select == "nearest" and s.centroid is None and label is None:
         raise CalibrationError("--select nearest needs --centroid or --label")
-    if args.select == "box" and args.box is None and label is None:
+    if s.select == "box" and s.box is None and label is None:
         raise CalibrationError("--select box needs --box or --label")
-    return SelectionRule(mode=args.select, centroid=args.centroid, box=args.box, label=label, min_score=args.min_score)
+    return SelectionRule(mode=s.select, centroid=s.centroid, box=s.box, label=label, min_score=s.min_score)
 
 
 def connect_backend(s: RobotSettings, limb: str) -> BaxterBackend:
@@ -200,9 +176,9 @@ def connect_backend(s: RobotSettings, limb: str) -> BaxterBackend:
     raise RobotUnavailable(f"unknown backend {s.backend!r}")
 
 
-def _source(args: argparse.Namespace, calib: Calibration, robot: BaxterBackend) -> FrameSource:
+def _source(s: RobotSettings, calib: Calibration, robot: BaxterBackend) -> FrameSource:
     pose_provider = robot.endpoint_pose if calib.hand_eye else None
-    if args.source in (None, "ros"):
+    if s.source in (None, "ros"):
         transport = getattr(robot, "transport", None)
         if transport is None:
             raise RobotUnavailable("--source ros needs the rosbridge or rospy backend (or give --source)")
@@ -210,7 +186,7 @@ def _source(args: argparse.Namespace, calib: Calibration, robot: BaxterBackend) 
 
         topic = calib.camera.topic or topics(calib.pick.limb)["camera"][0]
         return RosTopicSource(transport.subscribe, topic, pose_provider=pose_provider)
-    return open_source(args.source, pose_provider=pose_provider)
+    return open_source(s.source, pose_provider=pose_provider)
 
 
 def _requested_object(args: argparse.Namespace) -> str | None:
@@ -225,20 +201,25 @@ def _requested_object(args: argparse.Namespace) -> str | None:
 
 
 def _sim_picks(
-    args: argparse.Namespace, calib: Calibration, client: GraspClient, rule: SelectionRule, wanted: str | None
+    args: argparse.Namespace,
+    s: RobotSettings,
+    calib: Calibration,
+    client: GraspClient,
+    rule: SelectionRule,
+    wanted: str | None,
 ) -> dict:
     """The ``--sim`` trials: single held-out objects, or (``wanted``) fetching a tool from tool scenes."""
     if not wanted:
         from robot.simulated.picks import SimRunConfig, run_sim_picks
 
-        run = SimRunConfig(trials=args.trials, seed=args.seed, use_depth=not args.no_depth, objects=args.objects)
+        run = SimRunConfig(trials=args.trials, seed=args.seed, use_depth=s.use_depth, objects=args.objects)
         return run_sim_picks(calib, client.detect, run, rule)
     from robot.simulated.tools import ToolRunConfig, UnknownSimTool, run_tool_picks
 
     cfg = ToolRunConfig(
         trials=args.trials,
         seed=args.seed,
-        use_depth=not args.no_depth,
+        use_depth=s.use_depth,
         wanted=wanted,
         start=args.scene_start,
         absent=args.absent,
@@ -257,15 +238,15 @@ def _warn(text: str) -> None:
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
     wanted = _requested_object(args)
-    label = wanted or args.label
-    rule = _rule(args, s, label)
+    label = wanted or s.label
+    rule = _rule(s, label)
     if wanted:  # the service returns only grasps on it, ordered by its rule: see robot.selection
         rule = object_request_rule(rule, wanted)
         LOG.info("asking the service for grasps on the %s", wanted)
-    with GraspClient(_stream_settings(s, args, label)) as client:
+    with GraspClient(s.stream_settings(label)) as client:
         client.wait_ready()
         if args.sim:
-            summary = _sim_picks(args, calib, client, rule, wanted)
+            summary = _sim_picks(args, s, calib, client, rule, wanted)
             text = json.dumps(summary)
             if args.report:
                 Path(args.report).parent.mkdir(parents=True, exist_ok=True)
@@ -274,14 +255,14 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
             return EXIT_OK
         robot = connect_backend(s, calib.pick.limb)
         try:
-            with _source(args, calib, robot) as source:
+            with _source(s, calib, robot) as source:
                 frame = source.read()
                 if frame is None:
                     raise Refused("the camera gave no frame")
                 det = client.detect(frame)
             if wanted and not det.found:
                 raise Refused(f"no {wanted} on the table (the service did not detect one in frame {det.frame_id})")
-            attempt = attempt_pick(robot, det, frame, calib, rule, not args.no_depth, plan_only=args.plan_only)
+            attempt = attempt_pick(robot, det, frame, calib, rule, s.use_depth, plan_only=args.plan_only)
             attempt.raise_if_stopped()
             print(json.dumps(attempt.to_json()))
         finally:
@@ -291,14 +272,14 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
 
 def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
-    rule = _rule(args, s, args.label)
-    ss = _stream_settings(s, args, args.label)
+    rule = _rule(s, s.label)
+    ss = s.stream_settings(s.label)
     with GraspClient(ss) as probe:
         probe.wait_ready()
     robot = connect_backend(s, calib.pick.limb)
     picks, t_end = 0, time.monotonic() + args.duration if args.duration else float("inf")
     try:
-        with _source(args, calib, robot) as source, CameraStream(source, ss) as stream:
+        with _source(s, calib, robot) as source, CameraStream(source, ss) as stream:
             after, settled_ns = 0, 0
             while time.monotonic() < t_end and (not args.max_picks or picks < args.max_picks):
                 item = stream.wait_result(after, timeout_s=RUN_POLL_S * 20)
@@ -318,7 +299,7 @@ def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
                         calib.pick.max_age_s,
                     )
                     continue
-                attempt = attempt_pick(robot, det, frame, calib, rule, not args.no_depth)
+                attempt = attempt_pick(robot, det, frame, calib, rule, s.use_depth)
                 try:
                     attempt.raise_if_stopped()
                     print(json.dumps(attempt.to_json()), flush=True)
@@ -391,10 +372,9 @@ def cmd_check(args: argparse.Namespace, s: RobotSettings) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``robot`` console script."""
     args = build_parser().parse_args(argv)
-    base = RobotSettings()
-    s = _settings(args, base) if args.command != "check-calibration" else base
+    s = settings_from_flags(args)
     logging.basicConfig(
-        level=(args.log_level or s.log_level).upper(),
+        level=s.log_level.upper(),
         stream=sys.stderr,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )

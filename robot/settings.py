@@ -1,11 +1,19 @@
-"""Typed settings of the robot client (environment ``ROBOT_*``), built in ``main`` and passed in."""
+"""Typed settings of the robot client: defaults here, environment ``ROBOT_*``, then command-line flags.
+
+``robot.cli.main`` builds one :class:`RobotSettings` (the flags given are mapped onto it by
+``robot.cli.settings_from_flags``) and passes it to the command; the gRPC client's settings are derived from
+it (:meth:`RobotSettings.stream_settings`), so every default is stated once.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from robot.streaming import CONNECT_TIMEOUT_S, DETECT_TIMEOUT_S, InsecureSettings, StreamSettings
 
 __all__ = ["RobotSettings"]
 
@@ -22,9 +30,18 @@ class RobotSettings(BaseSettings):
     backend: str = "dry-run"
     rosbridge: str = "localhost:9090"
     ros_master_uri: str | None = None
-    detect_timeout_s: float = 5.0
-    connect_timeout_s: float = 3.0
+    detect_timeout_s: float = DETECT_TIMEOUT_S
+    connect_timeout_s: float = CONNECT_TIMEOUT_S
     log_level: str = "INFO"
+    # What to pick (robot.selection) and how frames are read and sent
+    source: str | None = None  # camera: device index, video file, URL, image directory, "ros" (None: ros)
+    select: Literal["best", "nearest", "box", "first"] = "best"
+    centroid: tuple[float, float] | None = None  # pixels, for select "nearest"
+    box: tuple[float, float, float, float] | None = None  # pixels x0, y0, x1, y1, for select "box"
+    label: str | None = None  # take centroid / box from the service's detected object of this label
+    min_score: float = 0.0
+    use_depth: bool = True  # False: back-project onto the table plane
+    scale: float = 0.0  # network px per camera px sent to the service; 0: its default
     # Security (docs/ROBOT.md#security): verify the service, identify this robot.  With service_ca_file
     # the client speaks TLS only and refuses a service whose certificate that CA did not sign.
     service_ca_file: Path | None = None  # PEM CA of the service's certificate; None: plaintext (warned)
@@ -42,3 +59,26 @@ class RobotSettings(BaseSettings):
             return ""
         lines = [ln.strip() for ln in self.token_file.read_text(encoding="utf-8").splitlines()]
         return next((ln for ln in lines if ln and not ln.startswith("#")), "")
+
+    def stream_settings(self, label: str | None = None) -> StreamSettings:
+        """The gRPC client's settings; ``label``: the object asked for (then ``rule`` goes with it)."""
+        try:
+            token = self.bearer_token()
+        except OSError as e:
+            raise InsecureSettings(f"token_file {self.token_file}: {e.strerror or e}") from None
+        return StreamSettings(
+            target=self.service,
+            model=self.model,
+            top_k=self.top_k,
+            min_score=self.min_score,
+            object=label or "",
+            rule=self.rule if label else "",
+            scale=self.scale,
+            detect_timeout_s=self.detect_timeout_s,
+            connect_timeout_s=self.connect_timeout_s,
+            ca_file=str(self.service_ca_file or ""),
+            cert_file=str(self.client_cert_file or ""),
+            key_file=str(self.client_key_file or ""),
+            server_name=self.service_name,
+            token=token,
+        )

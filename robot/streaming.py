@@ -47,6 +47,10 @@ class InsecureSettings(ValueError):
     """Security settings that do not hold together (e.g. a token without TLS) or unreadable files."""
 
 
+DETECT_TIMEOUT_S = 5.0  # deadline of one unary Detect (the robot's settings default to it too)
+CONNECT_TIMEOUT_S = 3.0  # wait for the channel to be ready
+
+
 @dataclass(frozen=True)
 class StreamSettings:
     """Connection behaviour (seconds unless stated)."""
@@ -57,10 +61,10 @@ class StreamSettings:
     min_score: float = 0.0
     object: str = ""
     rule: str = ""  # with object: the service's grasp rule (highest_score / nearest_centroid); "": its default
-    detect_timeout_s: float = 3.0
+    detect_timeout_s: float = DETECT_TIMEOUT_S
     stream_deadline_s: float = 600.0
     response_timeout_s: float = 3.0
-    connect_timeout_s: float = 3.0
+    connect_timeout_s: float = CONNECT_TIMEOUT_S
     keepalive_time_s: float = 20.0
     keepalive_timeout_s: float = 10.0
     backoff_initial_s: float = 0.2

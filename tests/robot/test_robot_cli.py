@@ -163,3 +163,19 @@ def test_pick_over_rosbridge_with_ros_camera(tmp_path, centre_service, capsys):
         assert out["pick"]["holding"]
         assert server.baxter.enabled and server.protocol_errors == []
         assert sum(1 for t, _ in server.baxter.log if t == "left/gripper_command") == 3
+
+
+def test_flags_map_onto_the_one_settings_object(monkeypatch):
+    from robot.cli import build_parser, settings_from_flags
+    from robot.streaming import StreamSettings
+
+    monkeypatch.setenv("ROBOT_SERVICE", "cell:50051")
+    args = ["pick", "--config", SIM_YAML, "--no-depth", "--min-score", "0.4", "--centroid", "10,20"]
+    s = settings_from_flags(build_parser().parse_args(args))
+    assert s.service == "cell:50051" and not s.use_depth and s.min_score == 0.4 and s.centroid == (10.0, 20.0)
+    assert s.select == "best" and s.scale == 0.0  # defaults stated once, in RobotSettings
+    defaults = settings_from_flags(build_parser().parse_args(["pick", "--config", SIM_YAML]))
+    assert defaults.use_depth and defaults.min_score == 0.0
+    stream = defaults.stream_settings()
+    assert stream.detect_timeout_s == StreamSettings().detect_timeout_s == defaults.detect_timeout_s
+    assert stream.connect_timeout_s == StreamSettings().connect_timeout_s and stream.object == ""

@@ -68,3 +68,11 @@ def test_rule_without_region_is_an_error():
         select_grasp(_det(), SelectionRule("nearest"))
     with pytest.raises(ValueError, match="box"):
         select_grasp(_det(), SelectionRule("box"))
+
+
+def test_an_object_request_lets_the_service_choose_unless_a_mode_was_asked_for():
+    from robot.selection import object_request_rule
+
+    assert object_request_rule(SelectionRule(), "pliers") == SelectionRule(mode="first", label="pliers")
+    nearest = SelectionRule(mode="nearest", min_score=0.3)
+    assert object_request_rule(nearest, "hammer") == SelectionRule(mode="nearest", label="hammer", min_score=0.3)
