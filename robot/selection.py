@@ -1,19 +1,25 @@
 """Which grasp to act on: highest score, nearest an object's centroid, inside an object box, or the service's first.
 
 When nothing qualifies the caller gets ``None`` and a warning is logged: no motion follows.
+
+Object requests (``--object`` / ``--say``): the service returns only grasps on the requested object,
+ordered by *its* rule (``--rule``, e.g. ``highest_score``).  The robot's selection then runs on that list
+by one rule, :func:`object_request_rule`: ``best`` (the default) becomes ``first`` -- the service's choice
+stands --, while an explicit ``nearest`` / ``box`` / ``first`` still applies to the object's grasps; the
+centroid / box come from the requested object's detection (``label``).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 
-from robot.detections import Detections
+from robot.detections import GraspCandidates
 
-__all__ = ["SelectionRule", "Selected", "select_grasp"]
+__all__ = ["SelectionRule", "Selected", "select_grasp", "object_request_rule"]
 
 LOG = logging.getLogger(__name__)
 
@@ -35,6 +41,12 @@ class SelectionRule:
     max_distance_px: float | None = None
 
 
+def object_request_rule(rule: SelectionRule, wanted: str) -> SelectionRule:
+    """The robot's selection for a request naming the object ``wanted`` (the service's rule chooses first:
+    ``best`` -> ``first``; other modes unchanged; ``label`` = ``wanted``)."""
+    return replace(rule, mode="first" if rule.mode == "best" else rule.mode, label=wanted)
+
+
 @dataclass(frozen=True)
 class Selected:
     """The chosen grasp: ``rect (ndarray[5])`` in frame pixels, its score and index in the result."""
@@ -45,7 +57,7 @@ class Selected:
     reason: str
 
 
-def _object_region(det: Detections, rule: SelectionRule) -> tuple[tuple | None, tuple | None, str | None]:
+def _object_region(det: GraspCandidates, rule: SelectionRule) -> tuple[tuple | None, tuple | None, str | None]:
     """Centroid and box for the rule, from the rule or the detected object; error text if missing."""
     if rule.label is None:
         return rule.centroid, rule.box, None
@@ -56,7 +68,7 @@ def _object_region(det: Detections, rule: SelectionRule) -> tuple[tuple | None, 
     return obj.centroid, obj.box, None
 
 
-def select_grasp(det: Detections, rule: SelectionRule = SelectionRule()) -> Selected | None:
+def select_grasp(det: GraspCandidates, rule: SelectionRule = SelectionRule()) -> Selected | None:
     """Apply ``rule`` to one frame's grasps; ``None`` (with a warning) when nothing qualifies."""
     centroid, box, err = _object_region(det, rule)
     if err:

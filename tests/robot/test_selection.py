@@ -7,13 +7,13 @@ import logging
 import numpy as np
 import pytest
 
-from robot.detections import DetectedObject, Detections
+from robot.detections import DetectedObject, GraspCandidates
 from robot.selection import SelectionRule, select_grasp
 
 
-def _det(objects=()) -> Detections:
+def _det(objects=()) -> GraspCandidates:
     rects = np.array([[100, 100, 40, 20, 0.0], [300, 200, 40, 20, 0.5], [500, 300, 40, 20, -0.5]], float)
-    return Detections(
+    return GraspCandidates(
         frame_id=7, capture_time_ns=0, rects=rects, scores=np.array([0.5, 0.9, 0.7]), objects=tuple(objects)
     )
 
@@ -58,7 +58,7 @@ def test_nothing_qualifies_warns(caplog):
     with caplog.at_level(logging.WARNING):
         assert select_grasp(_det(), SelectionRule("box", box=(0, 0, 10, 10))) is None
         assert select_grasp(_det(), SelectionRule(min_score=0.95)) is None
-        empty = Detections(1, 0, np.zeros((0, 5)), np.zeros(0))
+        empty = GraspCandidates(1, 0, np.zeros((0, 5)), np.zeros(0))
         assert select_grasp(empty) is None
     assert caplog.text.count("no grasp qualifies") == 3
 
@@ -68,3 +68,11 @@ def test_rule_without_region_is_an_error():
         select_grasp(_det(), SelectionRule("nearest"))
     with pytest.raises(ValueError, match="box"):
         select_grasp(_det(), SelectionRule("box"))
+
+
+def test_an_object_request_lets_the_service_choose_unless_a_mode_was_asked_for():
+    from robot.selection import object_request_rule
+
+    assert object_request_rule(SelectionRule(), "pliers") == SelectionRule(mode="first", label="pliers")
+    nearest = SelectionRule(mode="nearest", min_score=0.3)
+    assert object_request_rule(nearest, "hammer") == SelectionRule(mode="nearest", label="hammer", min_score=0.3)
