@@ -175,6 +175,15 @@ class Calibration(_Strict):
             raise CalibrationError("a hand-eye calibration needs the endpoint pose at capture time")
         return transform_from_pose(*endpoint_pose) @ t
 
+    def table_metres_per_pixel(self, endpoint_pose: tuple[np.ndarray, np.ndarray] | None = None) -> float:
+        """What one pixel at the image centre covers on the table (m): the optical axis' length to the
+        table plane over ``fx``."""
+        t = self.base_from_camera(endpoint_pose)
+        axis, origin = t[:3, 2], t[:3, 3]
+        if axis[2] >= 0 or origin[2] <= self.table_height:
+            raise CalibrationError("the camera does not look down at the table: no pixel size on it")
+        return float((self.table_height - origin[2]) / axis[2] / self.camera.fx)
+
 
 def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a calibration YAML; raises :class:`CalibrationError` with the reason."""

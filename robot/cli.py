@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp.framing import scale_for
 from grasp.objects import RULES
 from robot.backends.base import BaxterBackend, RobotError, RobotUnavailable
 from robot.calibration import Calibration, CalibrationError, load_calibration
@@ -96,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--scale",
             type=float,
-            help="network px per camera px sent to the service (0, the default: its default, 0.7 for Cornell-like)",
+            help="network px per camera px sent to the service (0, the default: from the calibration for a fixed "
+            "camera, so the table reaches the net at its training size; the service's default for a hand camera)",
         )
 
     pick = sub.add_parser("pick", help="one pick (or --sim trials)")
@@ -235,8 +237,20 @@ def _warn(text: str) -> None:
     print(f"WARNING: {text}", file=sys.stderr, flush=True)
 
 
+def _with_frame_scale(s: RobotSettings, calib: Calibration) -> RobotSettings:
+    """``scale`` 0 with a fixed camera: the one that shows the table at the model's training size
+    (grasp.framing.scale_for); a hand camera's distance changes with the arm, so it keeps the service's default."""
+    if s.scale or calib.hand_eye:
+        return s
+    scale = scale_for(calib.table_metres_per_pixel())
+    LOG.info("frame scale %.3f network px per camera px (camera %.3f mm per pixel at the table)", scale,
+             calib.table_metres_per_pixel() * 1e3)
+    return s.model_copy(update={"scale": scale})
+
+
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
+    s = _with_frame_scale(s, calib)
     wanted = _requested_object(args)
     label = wanted or s.label
     rule = _rule(s, label)
@@ -272,6 +286,7 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
 
 def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
+    s = _with_frame_scale(s, calib)
     rule = _rule(s, s.label)
     ss = s.stream_settings(s.label)
     with GraspClient(ss) as probe:

@@ -1,8 +1,10 @@
 """The pick pipeline, one for the real cell and the simulated one.
 
-service result -> **select** a grasp (:mod:`robot.selection`) -> **locate** it: gripper pose in ``base``
-(:func:`robot.pose.grasp_to_pose`, the frame's depth or the table plane) -> **check** it (:mod:`robot.safety`)
--> **plan** every IK (:func:`robot.pick.plan_pick`) -> **execute** (:func:`robot.pick.execute_pick`).
+service result -> **select** grasps in the rule's order (:mod:`robot.selection`) -> **locate** the first:
+gripper pose in ``base`` (:func:`robot.pose.grasp_to_pose`, the frame's depth or the table plane) -> **check**
+it (:mod:`robot.safety`; an opening outside the gripper's range or a pose outside the workspace moves on to
+the rule's next grasp, so one infeasible grasp does not refuse a pick another grasp can make) -> **plan**
+every IK (:func:`robot.pick.plan_pick`) -> **execute** (:func:`robot.pick.execute_pick`).
 
 :func:`attempt_pick` runs the steps and returns a :class:`PickAttempt` saying where it stopped; nothing
 before ``execute`` moves the arm.  The CLI turns a stop into its exit code (:func:`PickAttempt.raise_if_stopped`),
@@ -11,19 +13,22 @@ the simulated runs into their per-trial records.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from robot.backends.base import BaxterBackend
 from robot.calibration import Calibration, CalibrationError
 from robot.detections import GraspCandidates
 from robot.pick import PickError, PickPlan, PickReport, execute_pick, plan_pick
 from robot.pose import GripperPose, PoseError, grasp_to_pose
-from robot.safety import SafetyError, check_pose
-from robot.selection import Selected, SelectionRule, select_grasp
+from robot.safety import SafetyError, check_age, check_pose
+from robot.selection import Selected, SelectionRule, rank_grasps
 from robot.sources import CapturedFrame
 
 __all__ = ["Refused", "PickAttempt", "attempt_pick", "STOPS_BEFORE_MOTION", "STOPS_IN_MOTION"]
+
+LOG = logging.getLogger(__name__)
 
 # Where an attempt stopped (the simulated runs' record outcomes)
 NO_GRASP = "no_grasp"  # nothing qualified under the selection rule
@@ -31,6 +36,7 @@ POSE_ERROR = "pose_error"  # the grasp could not be turned into a gripper pose
 REFUSED = "refused"  # a safety check failed
 NO_IK = "no_ik"  # a pose of the sequence has no IK solution
 MOTION_FAILED = "motion_failed"  # a step of the executed sequence failed
+LOCATED = "located"  # posed and checked: what planning starts from (never a final stage)
 PLANNED = "planned"  # plan only: every IK solved, nothing moved
 EXECUTED = "executed"  # the whole sequence ran
 STOPS_BEFORE_MOTION = (NO_GRASP, POSE_ERROR, REFUSED)
@@ -73,6 +79,25 @@ class PickAttempt:
         return {"pose": self.pose.to_json(), "pick": self.report.to_json(), "moved": True}
 
 
+def _locate(sel: Selected, frame: CapturedFrame, calib: Calibration, use_depth: bool) -> PickAttempt:
+    """The gripper pose of one grasp and its safety check: stage ``LOCATED``, or where it stopped and why."""
+    stage, pose = POSE_ERROR, None
+    try:
+        pose = grasp_to_pose(
+            sel.rect,
+            calib,
+            calib.base_from_camera(frame.endpoint_pose),
+            depth=frame.depth if use_depth else None,
+            score=sel.score,
+            stamp_ns=frame.stamp_ns,
+        )
+        stage = REFUSED
+        check_pose(pose, calib)
+    except (SafetyError, PoseError, CalibrationError) as e:
+        return PickAttempt(stage, str(e), sel, pose)
+    return PickAttempt(LOCATED, "", sel, pose)
+
+
 def attempt_pick(
     robot: BaxterBackend,
     det: GraspCandidates,
@@ -85,23 +110,26 @@ def attempt_pick(
 ) -> PickAttempt:
     """Select, locate, check, plan and (unless ``plan_only``) execute one pick from ``det``, the service's
     answer to ``frame``; ``on_step(name)`` is called after each executed step (see :func:`execute_pick`)."""
-    sel = select_grasp(det, rule)
-    if sel is None:
+    candidates = rank_grasps(det, rule)
+    if not candidates:
         return PickAttempt(NO_GRASP, f"no grasp qualifies in frame {det.frame_id} ({len(det)} candidates)")
-    stage, pose = POSE_ERROR, None
     try:
-        pose = grasp_to_pose(
-            sel.rect,
-            calib,
-            calib.base_from_camera(frame.endpoint_pose),
-            depth=frame.depth if use_depth else None,
-            score=sel.score,
-            stamp_ns=frame.stamp_ns,
-        )
-        stage = REFUSED
-        check_pose(pose, calib, age_s=det.age_s())
-    except (SafetyError, PoseError, CalibrationError) as e:
-        return PickAttempt(stage, str(e), sel, pose)
+        check_age(det.age_s(), calib.pick.max_age_s)
+    except SafetyError as e:
+        return PickAttempt(REFUSED, str(e), candidates[0])
+    first: PickAttempt | None = None
+    for sel in candidates:  # the rule's choice, else its best runner-up the gripper and workspace allow
+        located = _locate(sel, frame, calib, use_depth)
+        if located.stage == LOCATED:
+            break
+        first = first or located
+    else:
+        assert first is not None
+        more = f" (nor any of the other {len(candidates) - 1} qualifying grasps)" if len(candidates) > 1 else ""
+        return replace(first, reason=first.reason + more)
+    sel, pose = located.selected, located.pose
+    if first is not None:
+        LOG.info("grasp %d skipped (%s): acting on grasp %d", first.selected.index, first.reason, sel.index)
     try:
         plan = plan_pick(robot, pose, calib)
     except PickError as e:

@@ -19,7 +19,7 @@ import numpy as np
 
 from robot.detections import GraspCandidates
 
-__all__ = ["SelectionRule", "Selected", "select_grasp", "object_request_rule"]
+__all__ = ["SelectionRule", "Selected", "select_grasp", "rank_grasps", "object_request_rule"]
 
 LOG = logging.getLogger(__name__)
 
@@ -70,10 +70,17 @@ def _object_region(det: GraspCandidates, rule: SelectionRule) -> tuple[tuple | N
 
 def select_grasp(det: GraspCandidates, rule: SelectionRule = SelectionRule()) -> Selected | None:
     """Apply ``rule`` to one frame's grasps; ``None`` (with a warning) when nothing qualifies."""
+    ranked = rank_grasps(det, rule)
+    return ranked[0] if ranked else None
+
+
+def rank_grasps(det: GraspCandidates, rule: SelectionRule = SelectionRule()) -> list[Selected]:
+    """Every grasp that qualifies under ``rule``, the rule's choice first (then its runners-up in the
+    rule's order); empty (with a warning) when nothing qualifies."""
     centroid, box, err = _object_region(det, rule)
     if err:
         LOG.warning("no grasp selected: %s; not moving", err)
-        return None
+        return []
     ok = det.scores >= rule.min_score
     centres = det.rects[:, :2]
     if rule.mode == "nearest":
@@ -99,6 +106,7 @@ def select_grasp(det: GraspCandidates, rule: SelectionRule = SelectionRule()) ->
             rule.mode,
             det.frame_id,
         )
-        return None
-    i = int(np.argmax(key))
-    return Selected(rect=det.rects[i].copy(), score=float(det.scores[i]), index=i, reason=rule.mode)
+        return []
+    order = np.argsort(-key, kind="stable")[: int(ok.sum())]
+    return [Selected(rect=det.rects[i].copy(), score=float(det.scores[i]), index=int(i), reason=rule.mode)
+            for i in order]

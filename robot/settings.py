@@ -41,7 +41,7 @@ class RobotSettings(BaseSettings):
     label: str | None = None  # take centroid / box from the service's detected object of this label
     min_score: float = 0.0
     use_depth: bool = True  # False: back-project onto the table plane
-    scale: float = 0.0  # network px per camera px sent to the service; 0: its default
+    scale: float = 0.0  # network px per camera px sent to the service; 0: from the calibration (robot.cli)
     # Security (docs/ROBOT.md#security): verify the service, identify this robot.  With service_ca_file
     # the client speaks TLS only and refuses a service whose certificate that CA did not sign.
     service_ca_file: Path | None = None  # PEM CA of the service's certificate; None: plaintext (warned)

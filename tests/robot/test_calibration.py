@@ -75,3 +75,23 @@ def test_quaternion_roundtrip():
 
         q2 = quat_from_matrix(matrix_from_quat(q))
         assert min(np.linalg.norm(q - q2), np.linalg.norm(q + q2)) < 1e-9
+
+
+def test_table_pixel_size_matches_back_projection(sim_calib):
+    from robot.pose import backproject_plane
+
+    mpp = sim_calib.table_metres_per_pixel()
+    c = sim_calib.camera
+    t = sim_calib.base_from_camera()
+    a, b = backproject_plane(c, t, np.array([[c.cx, c.cy], [c.cx + 1.0, c.cy]]), sim_calib.table_height)
+    assert mpp == pytest.approx(np.linalg.norm(b - a), rel=0.01)
+    assert 0.30 / c.fx < mpp < 0.32 / c.fx  # 0.30 m above the table, tilted ~9.5 degrees
+
+
+def test_table_pixel_size_needs_a_camera_looking_down(sim_calib):
+    up = sim_calib.model_copy(update={"table_height": 0.5})  # the table above the camera
+    with pytest.raises(CalibrationError, match="does not look down"):
+        up.table_metres_per_pixel()
+    hand = load_calibration(CONFIGS / "baxter_left_hand_camera.yaml")
+    with pytest.raises(CalibrationError, match="endpoint pose"):
+        hand.table_metres_per_pixel()

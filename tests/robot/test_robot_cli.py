@@ -12,6 +12,7 @@ import pytest
 import yaml
 from robot_testlib import CONFIGS, FakeDetector, serve
 
+from grasp.framing import scale_for
 from robot.cli import EXIT_CONFIG, EXIT_FAILED, EXIT_OK, EXIT_REFUSED, EXIT_ROBOT, EXIT_SERVICE, main
 from robot.emulator.rosbridge_server import RosbridgeServer
 from robot.pose import project
@@ -92,6 +93,17 @@ def test_pick_dry_run_from_image_directory(images, centre_service, capsys, caplo
     assert "dry-run" in caplog.text and "joint_command" in caplog.text
     assert main(["pick", "--config", SIM_YAML, "--service", target, "--source", images, "--plan-only"]) == EXIT_OK
     assert json.loads(capsys.readouterr().out)["moved"] is False
+
+
+def test_pick_sends_the_calibrations_frame_scale_unless_given(images, centre_service, sim_calib):
+    servicer, target = centre_service
+    servicer.scales.clear()
+    assert main(["pick", "--config", SIM_YAML, "--service", target, "--source", images, "--plan-only"]) == EXIT_OK
+    assert main(["pick", "--config", SIM_YAML, "--service", target, "--source", images, "--plan-only",
+                 "--scale", "0.5"]) == EXIT_OK
+    derived = scale_for(sim_calib.table_metres_per_pixel())
+    assert servicer.scales == [pytest.approx(derived, rel=1e-6), pytest.approx(0.5)]
+    assert 0.30 < derived < 0.33  # 0.3 m above the table: 2.2x finer pixels than Cornell's
 
 
 def test_nothing_qualifies_refuses(images, centre_service, caplog):

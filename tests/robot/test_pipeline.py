@@ -1,0 +1,55 @@
+"""robot.pipeline.attempt_pick on the dry-run backend: the rule's choice, or its runner-up the gripper can make."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from robot.backends.dryrun import DryRunBackend
+from robot.detections import GraspCandidates
+from robot.pipeline import NO_GRASP, PLANNED, REFUSED, attempt_pick
+from robot.selection import SelectionRule
+from robot.sources import CapturedFrame
+
+NARROW, WIDE = 8.0, 50.0  # px: ~4 mm (under the 16 mm closed gap) and ~26 mm at 0.52 mm per pixel
+
+
+def _det(widths: list[float], scores: list[float], age_s: float = 0.0) -> GraspCandidates:
+    rects = np.array([[300.0 + 20 * i, 250.0, w, 20.0, 0.3] for i, w in enumerate(widths)])
+    return GraspCandidates(frame_id=1, capture_time_ns=time.time_ns() - int(age_s * 1e9), rects=rects,
+                           scores=np.array(scores), width=640, height=480)
+
+
+def _frame() -> CapturedFrame:
+    return CapturedFrame(image=np.zeros((480, 640, 3), np.uint8), stamp_ns=time.time_ns(), frame_id=1)
+
+
+def test_a_too_narrow_best_grasp_falls_back_to_the_next(sim_calib):
+    robot = DryRunBackend()
+    a = attempt_pick(robot, _det([NARROW, WIDE], [0.9, 0.6]), _frame(), sim_calib, SelectionRule(), False,
+                     plan_only=True)
+    assert a.stage == PLANNED and a.selected.index == 1
+    assert sim_calib.gripper.min_opening <= a.pose.opening <= sim_calib.gripper.max_opening
+    assert not any(c["op"] == "joint_command" for c in robot.commands)  # plan only: nothing moved
+
+
+def test_the_rules_choice_stands_when_feasible(sim_calib):
+    a = attempt_pick(DryRunBackend(), _det([WIDE, WIDE], [0.5, 0.8]), _frame(), sim_calib, SelectionRule(), False,
+                     plan_only=True)
+    assert a.stage == PLANNED and a.selected.index == 1  # best score
+
+
+def test_refused_when_no_grasp_is_feasible(sim_calib):
+    robot = DryRunBackend()
+    a = attempt_pick(robot, _det([NARROW, NARROW], [0.9, 0.6]), _frame(), sim_calib, SelectionRule(), False)
+    assert a.stage == REFUSED and "outside the gripper range" in a.reason and "nor any of the other 1" in a.reason
+    assert a.selected.index == 0 and not robot.commands
+
+
+def test_stale_results_and_empty_selections_stop_before_anything(sim_calib):
+    robot = DryRunBackend()
+    stale = attempt_pick(robot, _det([WIDE], [0.9], age_s=60.0), _frame(), sim_calib, SelectionRule(), False)
+    assert stale.stage == REFUSED and "stale grasp" in stale.reason
+    none = attempt_pick(robot, _det([WIDE], [0.2]), _frame(), sim_calib, SelectionRule(min_score=0.5), False)
+    assert none.stage == NO_GRASP and not robot.commands
