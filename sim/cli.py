@@ -81,6 +81,16 @@ def _add_scene_options(p: argparse.ArgumentParser, objects: str) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_evaluation_scenes(p: argparse.ArgumentParser, single: int, clutter: int, out_help: str) -> None:
+    """The scene options of ``evaluate`` and ``calibrate`` (read back by ``_evaluate_config``)."""
+    p.add_argument("--single", type=int, default=single, help="single-object scenes")
+    p.add_argument("--clutter", type=int, default=clutter, help="clutter scenes")
+    p.add_argument("--min-objects", type=int, default=3)
+    p.add_argument("--max-objects", type=int, default=6)
+    p.add_argument("--out", required=True, type=Path, help=out_help)
+    _add_scene_options(p, EVAL_OBJECTS)
+
+
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``generate``, ``evaluate`` and ``calibrate`` on an argparse subparsers object."""
     g = subparsers.add_parser(
@@ -153,12 +163,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
         default="random,heuristic",
         help="comma-separated baselines to run beside the model: random, heuristic, or none",
     )
-    e.add_argument("--single", type=int, default=50, help="single-object scenes")
-    e.add_argument("--clutter", type=int, default=10, help="clutter scenes")
-    e.add_argument("--min-objects", type=int, default=3)
-    e.add_argument("--max-objects", type=int, default=6)
-    e.add_argument("--out", required=True, type=Path, help="folder for results.json and contact sheets")
-    _add_scene_options(e, EVAL_OBJECTS)
+    _add_evaluation_scenes(e, 50, 10, "folder for results.json and contact sheets")
     e.set_defaults(func=_evaluate)
 
     c = subparsers.add_parser(
@@ -168,12 +173,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     )
     c.add_argument("--model", type=Path, required=True, help="ONNX model following the contract")
     c.add_argument("--ranks", type=positive_int, default=5, help="grasps executed per scene (ranks 1..R)")
-    c.add_argument("--single", type=int, default=100, help="single-object scenes")
-    c.add_argument("--clutter", type=int, default=20, help="clutter scenes (their first attempt)")
-    c.add_argument("--min-objects", type=int, default=3)
-    c.add_argument("--max-objects", type=int, default=6)
-    c.add_argument("--out", required=True, type=Path, help="folder for trials.json and reliability.png")
-    _add_scene_options(c, EVAL_OBJECTS)
+    _add_evaluation_scenes(c, 100, 20, "folder for trials.json and reliability.png")
     c.set_defaults(func=_calibrate)
 
 
