@@ -1,9 +1,13 @@
-"""``grasp calibrate``: fit the multi-grasp score to executed trials (Platt scaling) into a new checkpoint.
+"""``grasp calibrate``: fit a multi-grasp checkpoint's outputs to executed trials, into a new checkpoint.
 
-The trials come from ``grasp sim calibrate --model M.onnx`` run on validation
-objects, with M exported from the same checkpoint.  The fitted map is composed
-with any calibration the checkpoint holds already and saved in its config, so
-``grasp export`` bakes it into the ONNX graph.
+* ``--opening-scale K``: the exported widths (the commanded openings) times ``K``, a value chosen on
+  validation trials (``scripts/opening_sweep.py``) when the training labels measure the contact
+  distance rather than an object-spanning opening.
+* ``--trials trials.json`` (from ``grasp sim calibrate --model M.onnx`` on validation objects, M exported
+  from the same checkpoint): Platt scaling of the score, composed with any calibration the
+  checkpoint holds already.
+
+Both go into the checkpoint's config, so ``grasp export`` bakes them into the ONNX graph.
 """
 
 from __future__ import annotations
@@ -14,44 +18,59 @@ from pathlib import Path
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="calibrate the multi-grasp score on executed trials",
-                       description=__doc__)
+    p = sub.add_parser("calibrate", help="calibrate the multi-grasp score (and opening) on executed trials",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True, type=Path, help="multi-grasp checkpoint the trials' model came from")
-    p.add_argument("--trials", required=True, type=Path, help="trials.json written by `grasp sim calibrate`")
+    p.add_argument("--trials", type=Path, default=None, help="trials.json written by `grasp sim calibrate`")
+    p.add_argument("--opening-scale", type=float, default=None, help="multiply the exported widths by this")
     p.add_argument("--out", required=True, type=Path, help="calibrated checkpoint to write")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from grasp.models import load_checkpoint, save_checkpoint
+
+    if args.trials is None and args.opening_scale is None:
+        raise ValueError("give --trials (score calibration), --opening-scale, or both")
+    model, ckpt = load_checkpoint(args.checkpoint)
+    if ckpt["arch"] != "multigrasp":
+        raise ValueError(f"{args.checkpoint} is a {ckpt['arch']} checkpoint; only multi-grasp outputs are calibrated")
+    extra = {k: v for k, v in ckpt.items() if k not in ("arch", "config", "state_dict", "normalization")}
+    calibration = dict(extra.get("calibration") or {})
+    if args.opening_scale is not None:
+        if not 0.5 <= args.opening_scale <= 3.0:
+            raise ValueError(f"--opening-scale {args.opening_scale} is outside 0.5-3")
+        model.config.opening_scale = args.opening_scale
+        calibration["opening_scale"] = args.opening_scale
+    if args.trials is not None:
+        calibration["score"] = _fit_score(model.config, args.trials)
+    extra["calibration"] = calibration
+    save_checkpoint(args.out, model, **extra)
+    print(json.dumps({"out": str(args.out), "score_scale": model.config.score_scale,
+                      "score_shift": model.config.score_shift, "opening_scale": model.config.opening_scale,
+                      **{k: v for k, v in calibration.get("score", {}).items() if k != "scenes"}}))
+    return 0
+
+
+def _fit_score(cfg, trials_path: Path) -> dict:
+    """Fit Platt scaling to the trials and compose it into ``cfg`` (in place); returns its record."""
     import numpy as np
 
     from grasp.evaluation.calibration import expected_calibration_error, fit_platt
-    from grasp.models import load_checkpoint, save_checkpoint
 
-    model, ckpt = load_checkpoint(args.checkpoint)
-    if ckpt["arch"] != "multigrasp":
-        raise ValueError(f"{args.checkpoint} is a {ckpt['arch']} checkpoint; only multi-grasp scores are calibrated")
-    record = json.loads(args.trials.read_text())
+    record = json.loads(trials_path.read_text())
     trials = record.get("trials") if isinstance(record, dict) else None
     if not trials:
-        raise ValueError(f"{args.trials} holds no trials (expected the trials.json of `grasp sim calibrate`)")
+        raise ValueError(f"{trials_path} holds no trials (expected the trials.json of `grasp sim calibrate`)")
     scores = np.array([t["score"] for t in trials])
     lifted = np.array([t["lifted"] for t in trials])
     platt = fit_platt(scores, lifted)
     if platt.scale <= 0:
         raise ValueError(f"the fitted scale {platt.scale:.3f} is not positive: higher scores do not lift more "
                          "often in these trials, so calibrating would reverse the ranking")
-    cfg = model.config
     total = platt.compose(cfg.score_scale, cfg.score_shift)
     cfg.score_scale, cfg.score_shift = total.scale, total.shift
-    extra = {k: v for k, v in ckpt.items() if k not in ("arch", "config", "state_dict", "normalization")}
-    extra["calibration"] = {
-        "trials": str(args.trials), "n": len(trials), "scenes": record.get("config"),
-        "fit": {"scale": platt.scale, "shift": platt.shift},
-        "ece_before": expected_calibration_error(scores, lifted),
-        "ece_after_in_sample": expected_calibration_error(platt(scores), lifted),
-    }
-    save_checkpoint(args.out, model, **extra)
-    print(json.dumps({"out": str(args.out), "score_scale": total.scale, "score_shift": total.shift,
-                      **{k: extra["calibration"][k] for k in ("n", "ece_before", "ece_after_in_sample")}}))
-    return 0
+    return {"trials": str(trials_path), "n": len(trials), "scenes": record.get("config"),
+            "fit": {"scale": platt.scale, "shift": platt.shift},
+            "ece_before": expected_calibration_error(scores, lifted),
+            "ece_after_in_sample": expected_calibration_error(platt(scores), lifted)}

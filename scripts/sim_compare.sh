@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Simulated grasp success of the shipped multi-grasp net, v2 and the mask heuristic, side by side:
+# Simulated grasp success of the shipped multi-grasp net (v4), v3 and the mask heuristic, side by side:
 # held-out objects 900-999, randomised physics, 30 single-object + 5 clutter scenes per seed, seeds 1-4
 # (none used to choose a model).  Writes runs/sim-compare/sS-*/results.json and docs/figures/sim-compare.json.
 # Usage: bash scripts/sim_compare.sh [SEEDS...]        (from any directory)
@@ -7,20 +7,20 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
-mkdir -p runs && git show e509aa4:models/multigrasp.onnx > runs/multigrasp-v2.onnx   # v2 as shipped before v3
+mkdir -p runs && git show cd1e33f:models/multigrasp.onnx > runs/multigrasp-v3.onnx   # v3 as shipped before v4
 common=(--single 30 --clutter 5 --objects 900-999 --physics randomised --quiet)
 for s in "${seeds[@]}"; do
-  "$PY" -m sim evaluate --model models/multigrasp.onnx --name multigrasp-v3 --baselines heuristic "${common[@]}" \
+  "$PY" -m sim evaluate --model models/multigrasp.onnx --name multigrasp-v4 --baselines heuristic "${common[@]}" \
+      --seed "$s" --out "runs/sim-compare/s$s-v4"
+  "$PY" -m sim evaluate --model runs/multigrasp-v3.onnx --name multigrasp-v3 --baselines none "${common[@]}" \
       --seed "$s" --out "runs/sim-compare/s$s-v3"
-  "$PY" -m sim evaluate --model runs/multigrasp-v2.onnx --name multigrasp-v2 --baselines none "${common[@]}" \
-      --seed "$s" --out "runs/sim-compare/s$s-v2"
 done
 "$PY" - "${seeds[@]}" <<'PY'
 import json, statistics, sys
 from pathlib import Path
 rows = {}
 for s in sys.argv[1:]:
-    for part in ("v3", "v2"):
+    for part in ("v4", "v3"):
         res = json.loads(Path(f"runs/sim-compare/s{s}-{part}/results.json").read_text())
         for planner in res["single"]:
             for key, table in (("single_success", "single"), ("clutter_attempt_success", "clutter")):

@@ -48,6 +48,9 @@ class MultiGraspConfig:
     # trials (grasp.evaluation.calibration); (1, 0) = the raw sigmoid.  Training never uses it.
     score_scale: float = 1.0
     score_shift: float = 0.0
+    # Exported rectangles' width (the commanded opening) times this; chosen on validation trials when labels
+    # measure the contact distance (sim scenes) rather than Cornell's object-spanning opening.  Not in training.
+    opening_scale: float = 1.0
 
     @property
     def stride(self) -> int:
@@ -184,6 +187,8 @@ class MultiGraspNet(nn.Module):
         rects = self.decode(offsets)
         n = x.shape[0]
         rects = rects.permute(0, 1, 3, 4, 2).reshape(n, -1, 5)
+        if self.config.opening_scale != 1.0:
+            rects = torch.cat([rects[..., :2], rects[..., 2:3] * self.config.opening_scale, rects[..., 3:]], -1)
         if (self.config.score_scale, self.config.score_shift) != (1.0, 0.0):
             logits = logits * self.config.score_scale + self.config.score_shift
         return rects, torch.sigmoid(logits).reshape(n, -1)

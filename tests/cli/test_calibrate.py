@@ -36,8 +36,8 @@ def test_calibrated_checkpoint_exports_calibrated_scores(tmp_path, capsys):
     fit = fit_platt(scores, lifted)
     assert printed["score_scale"] == pytest.approx(fit.scale) and printed["score_shift"] == pytest.approx(fit.shift)
     model, ckpt = load_checkpoint(tmp_path / "cal.pt")
-    assert ckpt["history"] == [{"epoch": 1}] and ckpt["calibration"]["n"] == len(scores)
-    assert ckpt["calibration"]["ece_after_in_sample"] < ckpt["calibration"]["ece_before"]
+    assert ckpt["history"] == [{"epoch": 1}] and ckpt["calibration"]["score"]["n"] == len(scores)
+    assert ckpt["calibration"]["score"]["ece_after_in_sample"] < ckpt["calibration"]["score"]["ece_before"]
 
     images = np.random.default_rng(0).integers(0, 256, (2, 224, 224, 3), dtype=np.uint8)
     for name in ("m", "cal"):
@@ -55,6 +55,26 @@ def test_calibrated_checkpoint_exports_calibrated_scores(tmp_path, capsys):
     assert main(argv2) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["score_scale"] != pytest.approx(printed["score_scale"])
+
+
+def test_opening_scale_multiplies_the_exported_widths_only(tmp_path, capsys):
+    save_checkpoint(tmp_path / "m.pt", build_model("multigrasp", ANCHORS))
+    assert main(["calibrate", "--checkpoint", str(tmp_path / "m.pt"), "--opening-scale", "1.3",
+                 "--out", str(tmp_path / "w.pt")]) == 0
+    assert json.loads(capsys.readouterr().out)["opening_scale"] == 1.3
+    assert load_checkpoint(tmp_path / "w.pt")[1]["calibration"] == {"opening_scale": 1.3}
+    images = np.random.default_rng(1).integers(0, 256, (2, 224, 224, 3), dtype=np.uint8)
+    for name in ("m", "w"):
+        export_onnx(tmp_path / f"{name}.pt", tmp_path / f"{name}.onnx", check_images=images)
+    x = images.transpose(0, 3, 1, 2).astype(np.float32)
+    (r0, s0), (r1, s1) = (ort.InferenceSession(str(tmp_path / f"{n}.onnx"), providers=["CPUExecutionProvider"])
+                          .run(["rects", "scores"], {"image": x}) for n in ("m", "w"))
+    np.testing.assert_allclose(r1[..., 2], 1.3 * r0[..., 2], rtol=1e-5)
+    np.testing.assert_array_equal(r1[..., [0, 1, 3, 4]], r0[..., [0, 1, 3, 4]])
+    np.testing.assert_array_equal(s1, s0)
+    for bad in (["--opening-scale", "9"], []):
+        assert main(["calibrate", "--checkpoint", str(tmp_path / "m.pt"), *bad, "--out", str(tmp_path / "x.pt")]) == 2
+    assert not (tmp_path / "x.pt").exists()
 
 
 def test_refuses_a_reversing_fit_and_bad_inputs(tmp_path, capsys):

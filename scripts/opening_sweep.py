@@ -1,0 +1,65 @@
+"""Choose a multi-grasp model's opening scale on validation trials (objects 800-899, never the held-out 900-999).
+
+Executes the model's top grasp with its width times each K on the same single-object and clutter scenes
+(``sim.evaluate``) and writes ``OUT/sweep.json``; the K with the best mean of single-object and clutter
+attempt success is printed as the choice (``grasp calibrate --opening-scale K``).
+
+Usage: python scripts/opening_sweep.py MODEL.onnx OUT [--scales 1.0 1.15 1.3 1.45] [--seed 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sim.evaluate import EvaluateConfig, run_evaluation
+from sim.planners import ModelPlanner, OnnxModel
+from sim.scene import Observation
+
+VALIDATION_OBJECTS = "800-899"
+
+
+class ScaledOpening(ModelPlanner):
+    """The model's top grasp with its width (the commanded opening) times ``factor``."""
+
+    def __init__(self, model: OnnxModel, factor: float) -> None:
+        super().__init__(model, f"opening-x{factor:g}")
+        self.factor = factor
+
+    def plan(self, obs: Observation, rng: np.random.Generator) -> np.ndarray | None:
+        rect = super().plan(obs, rng)
+        if rect is not None:
+            rect = rect.copy()
+            rect[2] *= self.factor
+        return rect
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("model", type=Path)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.15, 1.3, 1.45])
+    ap.add_argument("--single", type=int, default=60)
+    ap.add_argument("--clutter", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=100)
+    args = ap.parse_args()
+    model = OnnxModel(args.model)
+    planners = [ScaledOpening(model, k) for k in args.scales]
+    cfg = EvaluateConfig(single_scenes=args.single, clutter_scenes=args.clutter, objects=VALIDATION_OBJECTS,
+                         seed=args.seed)
+    res = run_evaluation(cfg, planners, args.out)
+    rows = {p.factor: {"single": res["single"][p.name]["success_rate"],
+                       "clutter_attempts": res["clutter"][p.name]["attempt_success_rate"]} for p in planners}
+    best = max(rows, key=lambda k: (rows[k]["single"] + rows[k]["clutter_attempts"]) / 2)
+    (args.out / "sweep.json").write_text(json.dumps({"model": str(args.model), "config": vars(args) | {
+        "model": str(args.model), "out": str(args.out)}, "rows": rows, "chosen": best}, indent=1))
+    for k, r in rows.items():
+        print(f"opening x{k:g}: single {r['single']:.3f}, clutter attempts {r['clutter_attempts']:.3f}")
+    print(f"chosen: {best:g}")
+
+
+if __name__ == "__main__":
+    main()

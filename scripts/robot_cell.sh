@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# The simulated Baxter cell (robot pick --sim, held-out random_urdfs 900-999) with the shipped models and with
+# v3 side by side: seeds 1-4 x 30 trials each (seed 0 was used while developing).  Each model set is served by
+# its own service on loopback.  Writes runs/robot-cell/<name>-sS.json and docs/figures/robot-pick-sim.json.
+# Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-.venv/bin/python}
+seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
+TRIALS=${TRIALS:-30}
+mkdir -p runs/robot-cell runs/models-v3
+cp models/objdet.onnx models/singlegrasp.onnx runs/models-v3/
+git show cd1e33f:models/multigrasp.onnx > runs/models-v3/multigrasp.onnx
+for set in shipped:models v3:runs/models-v3; do
+  name=${set%%:*} dir=${set#*:}
+  "$PY" -m service --models "$dir" --grpc-port 50991 --http-port 18991 --host 127.0.0.1 \
+      > "runs/robot-cell/service-$name.log" 2>&1 &
+  svc=$!
+  trap 'kill $svc 2>/dev/null || true' EXIT
+  for s in "${seeds[@]}"; do
+    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml --service 127.0.0.1:50991 \
+        --trials "$TRIALS" --seed "$s" --report "runs/robot-cell/$name-s$s.json" > /dev/null
+  done
+  kill $svc; wait $svc 2>/dev/null || true
+done
+"$PY" - "${seeds[@]}" <<'PY'
+import json, statistics, sys
+from collections import Counter
+from pathlib import Path
+seeds = [int(s) for s in sys.argv[1:]]
+out = {"seeds": seeds, "objects": "random_urdfs 900-999 (held out)", "config": "robot/configs/sim_fixed_camera.yaml"}
+for name in ("shipped", "v3"):
+    reports = [json.loads(Path(f"runs/robot-cell/{name}-s{s}.json").read_text()) for s in seeds]
+    rates = [r["success_rate"] for r in reports]
+    out[name] = {"model_version": reports[0]["model_version"], "trials_per_seed": reports[0]["trials"],
+                 "per_seed": rates, "mean": statistics.mean(rates), "stdev": statistics.stdev(rates),
+                 "outcomes": dict(sum((Counter(r["outcomes"]) for r in reports), Counter()))}
+    print(name, f"{out[name]['mean']:.3f} ± {out[name]['stdev']:.3f}", rates, out[name]["outcomes"])
+Path("docs/figures/robot-pick-sim.json").write_text(json.dumps(out, indent=1) + "\n")
+PY
