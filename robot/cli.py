@@ -33,6 +33,7 @@ from robot.settings import RobotSettings
 from robot.sources import FrameSource, RosTopicSource, open_source
 from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable
 from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
+from sim.objects import ID_POOLS
 
 __all__ = ["main", "build_parser"]
 
@@ -106,7 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     pick.add_argument("--sim", action="store_true", help="simulated Baxter in PyBullet, N trials")
     pick.add_argument("--trials", type=int, default=20)
     pick.add_argument("--seed", type=int, default=0)
-    pick.add_argument("--objects", choices=["held-out", "cubes"], default="held-out")
+    pick.add_argument("--objects", choices=[*ID_POOLS, "cubes"], default="held-out",
+                      help="--sim: held-out random_urdfs 900-999 (reported figures), validation 800-899 "
+                      "(for choosing settings), or a cube")
     pick.add_argument("--plan-only", action="store_true", help="stop after IK: no motion")
     pick.add_argument(
         "--absent",

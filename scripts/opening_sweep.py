@@ -4,7 +4,7 @@ Executes the model's top grasp with its width times each K on the same single-ob
 (``sim.evaluate``) and writes ``OUT/sweep.json``; the K with the best mean of single-object and clutter
 attempt success is printed as the choice (``grasp calibrate --opening-scale K``).
 
-Usage: python scripts/opening_sweep.py MODEL.onnx OUT [--scales 1.0 1.15 1.3 1.45] [--seed 100]
+Usage: python scripts/opening_sweep.py MODEL.onnx OUT [--scales 1.0 1.15 1.3 1.45 1.6] [--seed 100]
 """
 
 from __future__ import annotations
@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from sim.evaluate import EvaluateConfig, run_evaluation
+from sim.objects import VALIDATION_IDS
 from sim.planners import ModelPlanner, OnnxModel
 from sim.scene import Observation
 
-VALIDATION_OBJECTS = "800-899"
+VALIDATION_OBJECTS = f"{VALIDATION_IDS.start}-{VALIDATION_IDS.stop - 1}"
 
 
 class ScaledOpening(ModelPlanner):
@@ -41,9 +42,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model", type=Path)
     ap.add_argument("out", type=Path)
-    ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.15, 1.3, 1.45])
-    ap.add_argument("--single", type=int, default=60)
-    ap.add_argument("--clutter", type=int, default=10)
+    ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.15, 1.3, 1.45, 1.6])
+    ap.add_argument("--single", type=int, default=120)
+    ap.add_argument("--clutter", type=int, default=30)
     ap.add_argument("--seed", type=int, default=100)
     args = ap.parse_args()
     model = OnnxModel(args.model)

@@ -17,6 +17,8 @@ import pybullet_data
 N_RANDOM_URDFS = 1000
 TRAIN_IDS = range(0, 900)
 EVAL_IDS = range(900, 1000)
+VALIDATION_IDS = range(800, 900)  # of the training ids: where recipes, thresholds and scales are chosen
+ID_POOLS = {"held-out": EVAL_IDS, "validation": VALIDATION_IDS}  # by name, for command lines
 
 # Named pybullet_data objects (URDF path, scale that fits a ~10 cm gripper).
 NAMED_OBJECTS: dict[str, tuple[str, float]] = {

@@ -18,7 +18,7 @@ from robot.simulated.trials import LIFT_SUCCESS_FRACTION, RunConfig, TimedServic
 from robot.simulated.world import SimWorld
 from robot.sources import CallableSource, CapturedFrame
 from robot.streaming import ServiceUnavailable
-from sim.objects import EVAL_IDS
+from sim.objects import EVAL_IDS, ID_POOLS
 
 __all__ = ["SimRunConfig", "run_sim_picks"]
 
@@ -28,7 +28,7 @@ CUBE_URDF = "cube_small.urdf"
 
 @dataclass(frozen=True, kw_only=True)
 class SimRunConfig(RunConfig):
-    objects: str = "held-out"  # or "cubes"
+    objects: str = "held-out"  # a key of sim.objects.ID_POOLS (held out: reported figures), or "cubes"
 
 
 def run_sim_picks(
@@ -49,7 +49,8 @@ def run_sim_picks(
         robot.enable()
         source = CallableSource(world.render, name="sim-camera")
         rng = np.random.default_rng(cfg.seed)
-        indices = rng.permutation(np.array(EVAL_IDS))
+        pool = ID_POOLS.get(cfg.objects, EVAL_IDS)
+        indices = rng.permutation(np.array(pool))
         records = []
         for i in range(cfg.trials):
             t0 = time.monotonic()
@@ -96,7 +97,7 @@ def run_sim_picks(
             "outcomes": count_outcomes(records),
             "objects": "cube_small"
             if cfg.objects == "cubes"
-            else f"random_urdfs {EVAL_IDS.start}-{EVAL_IDS.stop - 1} (held out)",
+            else f"random_urdfs {pool.start}-{pool.stop - 1} ({cfg.objects})",
             **run_summary(records, service, cfg.use_depth, cfg.seed),
         }
     finally:

@@ -79,6 +79,21 @@ def test_sim_pick_loop_with_an_oracle_service(capsys):
     assert all(r["outcome"] in outcomes for r in summary["records"])
 
 
+@pytest.mark.parametrize("pool,ids", [("validation", range(800, 900)), ("held-out", range(900, 1000))])
+def test_sim_picks_draw_objects_from_the_named_pool(capsys, pool, ids):
+    servicer = FakeDetector(grasps=mask_grasp)
+    server, port = serve(servicer)
+    try:
+        argv = ["pick", "--sim", "--config", SIM_YAML, "--service", f"127.0.0.1:{port}", "--trials", "2",
+                "--objects", pool, "--seed", "5", "--plan-only"]
+        assert main(argv) == EXIT_OK
+    finally:
+        server.stop(grace=None)
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["objects"] == f"random_urdfs {ids.start}-{ids.stop - 1} ({pool})"
+    assert all(int(r["object"].split("/")[1]) in ids for r in summary["records"])
+
+
 def test_hand_camera_renders_from_the_endpoint_pose():
     from robot.calibration import load_calibration
     from robot.pose import backproject_plane, project

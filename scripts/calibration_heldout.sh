@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Calibration of the shipped multi-grasp score on held-out trials: objects 900-999, randomised physics, ranks 1..5
+# of 30 single-object + 5 clutter scenes per seed, seeds 1-4.  Writes runs/calibration-heldout/sS/ and
+# docs/figures/calibration-heldout.json + docs/figures/reliability-heldout.png (all seeds pooled).
+# Usage: bash scripts/calibration_heldout.sh [SEEDS...]        (from any directory)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-.venv/bin/python}
+seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
+for s in "${seeds[@]}"; do
+  "$PY" -m sim calibrate --model models/multigrasp.onnx --objects 900-999 --physics randomised --seed "$s" \
+      --single 30 --clutter 5 --ranks 5 --out "runs/calibration-heldout/s$s" --quiet > /dev/null
+done
+"$PY" - "${seeds[@]}" <<'PY'
+import json, statistics, sys
+from pathlib import Path
+import numpy as np
+from grasp.evaluation.calibration import expected_calibration_error, reliability, reliability_diagram
+seeds = [int(s) for s in sys.argv[1:]]
+records = [json.loads(Path(f"runs/calibration-heldout/s{s}/trials.json").read_text()) for s in seeds]
+per_seed = [r["summary"]["ece"] for r in records]
+trials = [t for r in records for t in r["trials"]]
+s = np.array([t["score"] for t in trials]); y = np.array([t["lifted"] for t in trials])
+top = np.array([t["rank"] == 1 for t in trials])
+out = {"model": "models/multigrasp.onnx", "seeds": seeds, "objects": "900-999", "ranks": 5,
+       "ece_per_seed": per_seed, "ece_mean": statistics.mean(per_seed), "ece_stdev": statistics.stdev(per_seed),
+       "ece_pooled": expected_calibration_error(s, y), "ece_top1_pooled": expected_calibration_error(s[top], y[top]),
+       "trials": len(trials), "lift_rate": float(y.mean()), "mean_score": float(s.mean()),
+       "reliability": reliability(s, y)}
+Path("docs/figures/calibration-heldout.json").write_text(json.dumps(out, indent=1) + "\n")
+reliability_diagram(s, y, "docs/figures/reliability-heldout.png",
+                    f"shipped multi-grasp, held-out objects 900-999, seeds {seeds}")
+print(json.dumps({k: v for k, v in out.items() if k != "reliability"}))
+PY
