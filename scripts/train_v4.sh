@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The shipped v4 multi-grasp net (docs/MODELS.md, docs/SIM.md): v3 fine-tuned on physics-labelled sim scenes
 # (successes +1, failures -1) mixed with the Cornell crops; then, on executed trials of validation objects
-# 800-899 only (never the held-out 900-999): its opening scale chosen (scripts/opening_sweep.py) and its score
-# calibrated (Platt).  Usage: bash scripts/train_v4.sh [SEED]       (from any directory)
+# 800-899 only (never the held-out 900-999): its opening scale chosen (in the simulation and the simulated
+# cell) and its score calibrated (Platt).  About 1 h 15 min on 2 cores (training 55 min).  Usage: bash scripts/train_v4.sh [SEED]       (from any directory)
 # Writes runs/v4/multigrasp-sSEED/ and, for seed 0, models/multigrasp.onnx + models/checkpoints/multigrasp.pt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,8 +15,12 @@ export_() { "$PY" -m grasp_cli export "$1" --out "$2" --version 4 --data ../shar
     --lr 5e-4 --epochs 3 --warmup-epochs 0.1 --augment '{"scale_range": [0.6, 1.6]}' \
     --threads "${THREADS:-1}" --seed "$seed" --out "$run"
 export_ "$run/best.pt" "$run/raw.onnx"
-"$PY" scripts/opening_sweep.py "$run/raw.onnx" "$run/opening-sweep" --seed 100 | tee "$run/opening-sweep.txt"
-scale=$(tail -1 "$run/opening-sweep.txt" | awk '{print $2}')
+# the opening scale: validation trials in the simulation and in the simulated cell, one rule (opening_choice.py)
+"$PY" scripts/opening_sweep.py "$run/raw.onnx" "$run/opening-sweep" --seed 100
+bash scripts/opening_sweep_cell.sh "$run/best.pt" "$run/opening-sweep-cell"
+"$PY" scripts/opening_choice.py "$run/opening-sweep/sweep.json" "$run/opening-sweep-cell/cell.json" \
+    | tee "$run/opening-choice.txt"
+scale=$(tail -1 "$run/opening-choice.txt")
 "$PY" -m grasp_cli calibrate --checkpoint "$run/best.pt" --opening-scale "$scale" --out "$run/opened.pt"
 export_ "$run/opened.pt" "$run/opened.onnx"
 # score calibration trials: ranks 1..5 of every scene, validation objects, another seed than the sweep's
