@@ -6,9 +6,15 @@ Contract (read by ``grasp.objdet_post``, the service and the sim benchmark):
 * outputs ``boxes`` float32 [N, K, 4] (x0, y0, x1, y1 in input pixels) and
   ``scores`` float32 [N, K, C] in [0, 1] (objectness x class probability);
 * ``metadata_props``: model_name ``objdet``, model_version, input_size,
-  classes (JSON list, output order), mean, std, config, map50 (held-out), checkpoint.
+  classes (JSON list, output order), mean, std, config, map50 (held-out), checkpoint,
+  object_scale (detector px per Cornell camera px: the tool scenes render at the sim camera's
+  nominal 1.66 mm per pixel, i.e. grasp.framing.DEFAULT_SCALE, so the service frames the detector's
+  input at the same metres per pixel as the grasp net's) and conf_threshold (the confidence a
+  detection needs, chosen on validation scenes: ``loadtest/tools_cell_detect.py --choose``).
 
-``python -m export.objdet runs/objdet/best.pt models/objdet.onnx``
+``python -m export.objdet runs/objdet/best.pt models/objdet.onnx --conf-threshold 0.4``;
+``python -m export.objdet --stamp models/objdet.onnx models/objdet.onnx --version 2 --conf-threshold 0.4``
+rewrites the metadata of an exported file (same graph and weights) with a new version and threshold.
 """
 
 from __future__ import annotations
@@ -23,16 +29,24 @@ import onnx
 import torch
 
 from export.onnx_export import ExportReport, PredictContract
+from grasp.framing import DEFAULT_SCALE
 from grasp.models.objdet import ObjDet, load_objdet
-from grasp.objdet_post import OBJDET_MODEL_NAME
+from grasp.objdet_post import CONF_KEY, DEFAULT_CONF, OBJDET_MODEL_NAME, OBJECT_SCALE_KEY
 from grasp.onnx_contract import open_session
 
 OPSET = 17
 PARITY_ATOL = 1e-3  # pixels / score units
 
 
+TRAINING_OBJECT_SCALE = DEFAULT_SCALE  # sim tool scenes: 1.66 mm per pixel = Cornell's 1.16 mm at 0.7
+
+
 def export_objdet(
-    checkpoint: str | Path, out: str | Path, version: str = "1", check_images: np.ndarray | None = None
+    checkpoint: str | Path,
+    out: str | Path,
+    version: str = "1",
+    check_images: np.ndarray | None = None,
+    conf_threshold: float = DEFAULT_CONF,
 ) -> ExportReport:
     """Export, run the ONNX checker, and compare onnxruntime with torch on ``check_images`` (N, S, S, 3) uint8."""
     checkpoint, out = Path(checkpoint), Path(out)
@@ -63,6 +77,8 @@ def export_objdet(
         "config": json.dumps(cfg.to_dict()),
         "map50": json.dumps(ckpt.get("metrics", {})),
         "checkpoint": checkpoint.name,
+        OBJECT_SCALE_KEY: str(TRAINING_OBJECT_SCALE),
+        CONF_KEY: str(conf_threshold),
     }
     onnx.helper.set_model_props(proto, meta)
     proto.doc_string = "tool detector; see export/objdet.py for the I/O contract"
@@ -71,6 +87,24 @@ def export_objdet(
     if check_images is None:
         check_images = np.random.default_rng(0).integers(0, 256, (2, size, size, 3), dtype=np.uint8)
     return ExportReport(out, meta, parity_check(model, out, check_images), len(check_images))
+
+
+def stamp(src: str | Path, out: str | Path, version: str, conf_threshold: float,
+          object_scale: float = TRAINING_OBJECT_SCALE) -> dict[str, str]:
+    """Rewrite an exported detector's metadata (``model_version``, ``conf_threshold``, ``object_scale``; the
+    graph and weights unchanged) into ``out``; returns the new metadata."""
+    if not 0.0 <= conf_threshold <= 1.0:
+        raise ValueError(f"conf_threshold must be in [0, 1], got {conf_threshold}")
+    proto = onnx.load(str(src))
+    meta = {p.key: p.value for p in proto.metadata_props}
+    if meta.get("model_name") != OBJDET_MODEL_NAME:
+        raise ValueError(f"{src} is not an objdet export (model_name {meta.get('model_name')!r})")
+    meta.update({"model_version": version, OBJECT_SCALE_KEY: str(object_scale), CONF_KEY: str(conf_threshold)})
+    del proto.metadata_props[:]
+    onnx.helper.set_model_props(proto, meta)
+    onnx.checker.check_model(proto, full_check=True)
+    onnx.save(proto, str(out))
+    return meta
 
 
 def parity_check(model: ObjDet, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
@@ -88,11 +122,17 @@ def parity_check(model: ObjDet, onnx_path: str | Path, images: np.ndarray) -> di
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Export a tool-detector checkpoint to ONNX.")
-    ap.add_argument("checkpoint", type=Path)
+    ap.add_argument("checkpoint", type=Path, help="checkpoint (or, with --stamp, an exported ONNX file)")
     ap.add_argument("out", type=Path)
     ap.add_argument("--version", default="1")
+    ap.add_argument("--conf-threshold", type=float, default=DEFAULT_CONF,
+                    help="the detector's confidence threshold (chosen on validation scenes)")
+    ap.add_argument("--stamp", action="store_true", help="rewrite an exported file's metadata only")
     args = ap.parse_args(argv)
-    report = export_objdet(args.checkpoint, args.out, args.version)
+    if args.stamp:
+        print(json.dumps(stamp(args.checkpoint, args.out, args.version, args.conf_threshold), indent=1))
+        return
+    report = export_objdet(args.checkpoint, args.out, args.version, conf_threshold=args.conf_threshold)
     print(json.dumps(report.to_dict(), indent=1))
 
 

@@ -12,9 +12,18 @@ Two output layouts are read (shared by the service, the sim benchmark and the te
   class scores (already sigmoid); ``metadata_props`` ``names`` (a Python dict
   literal ``{0: 'person', ...}``) and ``imgsz``.
 
-Frames of any size are letterboxed into the square input (scaled to fit,
-centred, padded with grey), and boxes mapped back to frame pixels.  No torch;
-:class:`OnnxObjectDetector` imports onnxruntime when constructed.
+A detector whose metadata states its ``object_scale`` (our export: the
+detector px per Cornell camera px it was trained at, as a grasp model's) sees a
+frame at a physical scale: given the frame's grasp ``scale`` (network px per
+frame px for a grasp model of ``object_scale`` g), the detector's is
+``scale * object_scale / g`` (:meth:`DetectorInfo.frame_scale`), about the
+frame's centre, cropped or padded grey (:func:`grasp.framing.frame_to_input`),
+so tools reach it at the size it was trained on whatever the camera.  Without a
+scale (or a stated ``object_scale``) frames are letterboxed into the square
+input (scaled to fit, centred, padded with grey).  Boxes are mapped back to
+frame pixels.  ``conf_threshold`` in the metadata is the detector's confidence
+threshold (chosen on validation scenes; :data:`DEFAULT_CONF` without one).  No
+torch; :class:`OnnxObjectDetector` imports onnxruntime when constructed.
 """
 
 from __future__ import annotations
@@ -27,12 +36,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from grasp.framing import frame_to_input
+
 LAYOUT_GRASP = "grasp"
 LAYOUT_ULTRALYTICS = "ultralytics"
 OBJDET_MODEL_NAME = "objdet"
 PAD_VALUE = 114
 ULTRALYTICS_INPUT_SCALE = 1.0 / 255.0
-DEFAULT_CONF = 0.25
+DEFAULT_CONF = 0.25  # detectors whose metadata has no conf_threshold
+CONF_KEY, OBJECT_SCALE_KEY = "conf_threshold", "object_scale"  # detector metadata_props
 DEFAULT_IOU = 0.5
 DEFAULT_MAX_DET = 50
 BOX_COORDS = 4
@@ -77,10 +89,19 @@ class DetectorInfo:
     input_size: int
     classes: tuple[str, ...]
     input_scale: float = 1.0  # multiply 0..255 RGB by this
+    conf: float = DEFAULT_CONF  # confidence threshold: detections below it are not there
+    object_scale: float | None = None  # detector px per Cornell camera px trained at (None: letterbox)
 
     @property
     def num_classes(self) -> int:
         return len(self.classes)
+
+    def frame_scale(self, grasp_scale: float | None, grasp_object_scale: float) -> float | None:
+        """Detector px per frame px for a frame a grasp model of ``grasp_object_scale`` sees at
+        ``grasp_scale`` (same metres per pixel for both); None (letterbox) without a stated object scale."""
+        if grasp_scale is None or self.object_scale is None:
+            return None
+        return float(grasp_scale) * self.object_scale / float(grasp_object_scale)
 
 
 def _ultralytics_names(text: str) -> tuple[str, ...]:
@@ -101,7 +122,13 @@ def detector_info(
     if metadata.get("model_name") == OBJDET_MODEL_NAME or "classes" in metadata:
         classes = tuple(json.loads(metadata["classes"]))
         size = int(metadata.get("input_size") or size_dim or 0)
-        return DetectorInfo(LAYOUT_GRASP, input_name, size, classes, 1.0)
+        conf = float(metadata.get(CONF_KEY, DEFAULT_CONF))
+        if not 0.0 <= conf <= 1.0:
+            raise ValueError(f"{CONF_KEY} must be in [0, 1], got {conf}")
+        scale = float(metadata[OBJECT_SCALE_KEY]) if OBJECT_SCALE_KEY in metadata else None
+        if scale is not None and not scale > 0:
+            raise ValueError(f"{OBJECT_SCALE_KEY} must be positive, got {scale}")
+        return DetectorInfo(LAYOUT_GRASP, input_name, size, classes, 1.0, conf, scale)
     if len(output_shapes) == 1 and len(output_shapes[0]) == 3:
         rows = output_shapes[0][1]
         if "names" in metadata:
@@ -253,9 +280,19 @@ def decode_ultralytics(
     return _select(boxes, out[BOX_COORDS:].T, tuple(classes), conf, iou, max_det)
 
 
-def to_input(rgb: np.ndarray, info: DetectorInfo) -> tuple[np.ndarray, Letterbox]:
-    """An RGB frame (H, W, 3) uint8 -> the detector's input float32 [1, 3, S, S] and the letterbox."""
-    img, lb = letterbox(rgb, info.input_size)
+def detector_image(rgb: np.ndarray, size: int, scale: float | None = None) -> tuple[np.ndarray, Letterbox]:
+    """An RGB frame (H, W, 3) uint8 -> the ``size`` x ``size`` detector image and its mapping: at ``scale``
+    detector px per frame px about the centre (cropped / padded grey), or letterboxed when ``scale`` is None."""
+    if scale is None:
+        return letterbox(rgb, size)
+    img, framing = frame_to_input(rgb, size, scale)
+    return img, Letterbox(framing.scale, framing.offset_x, framing.offset_y)
+
+
+def to_input(rgb: np.ndarray, info: DetectorInfo, scale: float | None = None) -> tuple[np.ndarray, Letterbox]:
+    """An RGB frame (H, W, 3) uint8 -> the detector's input float32 [1, 3, S, S] and the mapping
+    (:func:`detector_image`; ``scale``: detector px per frame px, None: letterbox)."""
+    img, lb = detector_image(rgb, info.input_size, scale)
     x = img.astype(np.float32).transpose(2, 0, 1)[None]
     if info.input_scale != 1.0:
         x = x * np.float32(info.input_scale)
@@ -297,11 +334,18 @@ class OnnxObjectDetector:
         return self.info.classes
 
     def detect(
-        self, rgb: np.ndarray, conf: float = DEFAULT_CONF, iou: float = DEFAULT_IOU, max_det: int = DEFAULT_MAX_DET
+        self,
+        rgb: np.ndarray,
+        conf: float | None = None,
+        iou: float = DEFAULT_IOU,
+        max_det: int = DEFAULT_MAX_DET,
+        scale: float | None = None,
     ) -> ObjectBoxes:
-        """Object boxes (frame pixels) in an RGB frame (H, W, 3) uint8."""
-        x, lb = to_input(rgb, self.info)
+        """Object boxes (frame pixels) in an RGB frame (H, W, 3) uint8; ``conf`` None: the detector's threshold;
+        ``scale``: detector px per frame px (:meth:`DetectorInfo.frame_scale`), None: letterbox."""
+        x, lb = to_input(rgb, self.info, scale)
         outs = self.session.run(self.output_names, {self.info.input_name: x})
+        conf = self.info.conf if conf is None else conf
         return decode_outputs(dict(zip(self.output_names, outs, strict=True)), self.info, 0, conf, iou, max_det).mapped(
             lb
         )

@@ -61,7 +61,7 @@ log = logging.getLogger(__name__)
 
 MODEL_SUFFIX = "grasp"  # "multigrasp" is also called "multi"
 GRASP, DETECTOR = "grasp", "detector"  # ModelInfo.kind
-DETECTOR_OBJECT_SCALE = 1.0  # detectors letterbox the frame themselves
+DETECTOR_OBJECT_SCALE = 1.0  # reported for a detector that states no object scale (it sees letterboxed frames)
 EWMA_WEIGHT = 0.1  # of the newest batch in the service-time estimate behind Retry-After
 MIN_RETRY_AFTER_S = 1
 ORT_DATATYPES = {"tensor(float)": "FP32", "tensor(float16)": "FP16", "tensor(uint8)": "UINT8",
@@ -160,8 +160,8 @@ def read_model_info(path: Path) -> ModelInfo:
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
         return ModelInfo(name=meta.get("model_name") or path.stem, version=meta.get("model_version", "unknown"),
-                         input_size=det.input_size, object_scale=DETECTOR_OBJECT_SCALE, path=path, metadata=meta,
-                         inputs=inputs, outputs=outputs, kind=DETECTOR, detector=det)
+                         input_size=det.input_size, object_scale=det.object_scale or DETECTOR_OBJECT_SCALE,
+                         path=path, metadata=meta, inputs=inputs, outputs=outputs, kind=DETECTOR, detector=det)
     problems = []
     if [i.name for i in inputs] != [INPUT_NAME]:
         problems.append(f"inputs {[i.name for i in inputs]} are not [{INPUT_NAME!r}]")

@@ -26,7 +26,7 @@ import numpy as np
 from PIL import Image
 
 from grasp.framing import Framing, frame_to_input
-from grasp.objdet_post import DEFAULT_CONF, Letterbox, ObjectBoxes, decode_outputs, letterbox
+from grasp.objdet_post import Letterbox, ObjectBoxes, decode_outputs, detector_image
 from grasp.objects import DEFAULT_RULE, RULES, UnknownObjectError, select_object_grasps
 from grasp.postprocess import rank_grasps
 from service.engine import DETECTOR, Engine, ModelInfo, RunStats
@@ -288,10 +288,14 @@ class RequestPipeline:
         det = self.object_detector
         return det.detector.classes if det is not None and det.detector is not None else ()
 
-    def _prepare_object(self, data: bytes, params: Params, size: int) -> tuple[_Prepared, np.ndarray, Letterbox]:
+    def _prepare_object(self, data: bytes, params: Params, det: ModelInfo) -> tuple[_Prepared, np.ndarray, Letterbox]:
+        """The grasp net's input and the detector's: at the same metres per pixel when the detector states its
+        object scale (the request's ``scale`` carried over, :meth:`DetectorInfo.frame_scale`), else letterboxed."""
         prep = self._prepare(data, params)
         t0 = time.monotonic()
-        img, lb = letterbox(prep.frame, size)
+        assert det.detector is not None
+        scale = det.detector.frame_scale(params.scale, params.model.object_scale)
+        img, lb = detector_image(prep.frame, det.input_size, scale)
         return _Prepared(prep.frame, prep.net, prep.framing, prep.seconds + time.monotonic() - t0), img, lb
 
     @staticmethod
@@ -302,7 +306,7 @@ class RequestPipeline:
         assert info.detector is not None
         names = info.output_names
         boxes = decode_outputs({n: o[None] for n, o in zip(names, outs, strict=True)}, info.detector,
-                               conf=DEFAULT_CONF).mapped(lb)
+                               conf=info.detector.conf).mapped(lb)
         return _Decoded(boxes, stats, time.monotonic() - t0)
 
     async def detect_object(self, data: bytes, params: Params, obj: ObjectRequest, deadline: float,
@@ -311,7 +315,7 @@ class RequestPipeline:
         (call inside :meth:`admit` with ``obj``; ``obj`` comes from :meth:`object_request`)."""
         det_info = obj.detector
         self._check(deadline, "decoding")
-        prep, img, lb = await self.run_in_pool(self._prepare_object, data, params, det_info.input_size)
+        prep, img, lb = await self.run_in_pool(self._prepare_object, data, params, det_info)
         self._check(deadline, "inference")
         # rank many candidates: the grasps on the object need not be among the frame's top_k
         wide = Params(params.model, self.settings.max_top_k, params.min_score, params.scale)

@@ -54,10 +54,13 @@ def build_ultralytics_model(path: Path, candidates: np.ndarray, names: list[str]
     )
 
 
-def build_grasp_layout_model(path: Path, boxes: np.ndarray, scores: np.ndarray, classes: list[str], size: int) -> Path:
+def build_grasp_layout_model(
+    path: Path, boxes: np.ndarray, scores: np.ndarray, classes: list[str], size: int, extra: dict | None = None
+) -> Path:
     """Our layout: input ``image`` [N, 3, S, S] (0..255), outputs ``boxes`` [N, K, 4], ``scores`` [N, K, C].
 
-    Scores are the constants times the image mean / 255 (a white frame gives the constants).
+    Scores are the constants times the image mean / 255 (a white frame gives the constants); ``extra``:
+    more metadata (e.g. ``conf_threshold``, ``object_scale``).
     """
     nodes = [
         helper.make_node("ReduceMean", ["image"], ["mean"], axes=[1, 2, 3], keepdims=1),  # N,1,1,1
@@ -74,7 +77,7 @@ def build_grasp_layout_model(path: Path, boxes: np.ndarray, scores: np.ndarray, 
         numpy_helper.from_array(np.array([3], np.int64), "ax"),
         numpy_helper.from_array(np.array(0.0, np.float32), "zero"),
     ]
-    meta = {"model_name": "objdet", "classes": json.dumps(classes), "input_size": str(size)}
+    meta = {"model_name": "objdet", "classes": json.dumps(classes), "input_size": str(size), **(extra or {})}
     k, c = scores.shape
     return _model(
         nodes,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from grasp.objdet_post import (
+    DEFAULT_CONF,
     LAYOUT_GRASP,
     LAYOUT_ULTRALYTICS,
     OnnxObjectDetector,
@@ -13,6 +14,7 @@ from grasp.objdet_post import (
     box_iou,
     decode_grasp_layout,
     decode_ultralytics,
+    detector_image,
     detector_info,
     letterbox,
     nms,
@@ -112,3 +114,38 @@ def test_detector_info_recognises_or_refuses():
         detector_info({}, "image", [1, 3, 224, 224], [[1, 10, 5], [1, 10]])
     with pytest.raises(ValueError, match="rows"):
         detector_info({"names": "{0: 'a'}"}, "images", [1, 3, 64, 64], [[1, 7, 84]])
+
+
+def test_threshold_and_object_scale_come_from_the_metadata():
+    meta = {"model_name": "objdet", "classes": '["a"]', "input_size": "64"}
+    plain = detector_info(meta, "image", [1, 3, 64, 64], [[1, 9, 4], [1, 9, 1]])
+    assert plain.conf == DEFAULT_CONF and plain.object_scale is None
+    assert plain.frame_scale(0.31, 0.7) is None  # no stated scale: letterboxed
+    info = detector_info({**meta, "conf_threshold": "0.42", "object_scale": "0.35"}, "image", [1, 3, 64, 64], [])
+    assert info.conf == 0.42 and info.object_scale == 0.35
+    assert info.frame_scale(0.31, 0.7) == pytest.approx(0.155)  # same metres per pixel as the grasp net's
+    assert info.frame_scale(None, 0.7) is None
+    for bad in ({"conf_threshold": "1.5"}, {"object_scale": "0"}):
+        with pytest.raises(ValueError):
+            detector_info({**meta, **bad}, "image", [1, 3, 64, 64], [])
+
+
+def test_detector_image_at_a_physical_scale():
+    frame = np.full((240, 320, 3), 255, np.uint8)
+    img, lb = detector_image(frame, 160, 0.25)  # 80 x 60 frame pixels' worth in the centre, grey around
+    assert img.shape == (160, 160, 3) and lb.scale == 0.25 and (lb.pad_x, lb.pad_y) == (40, 50)
+    assert img[80, 80, 0] == 255 and img[10, 10, 0] == 114 and img[45, 80, 0] == 114
+    np.testing.assert_allclose(lb.to_frame(np.array([[40, 50, 120, 110]])), [[0, 0, 320, 240]])
+    same, lb2 = detector_image(frame, 160)  # no scale: the letterbox
+    assert lb2 == letterbox(frame, 160)[1] and np.array_equal(same, letterbox(frame, 160)[0])
+
+
+def test_the_detectors_threshold_is_its_default(tmp_path):
+    boxes = np.array([[10, 10, 50, 50], [100, 100, 120, 140]], float)
+    scores = np.array([[0.9, 0.1], [0.05, 0.7]])
+    path = build_grasp_layout_model(tmp_path / "objdet.onnx", boxes, scores, ["a", "b"], SIZE,
+                                    {"conf_threshold": "0.8"})
+    det = OnnxObjectDetector(path)
+    white = np.full((SIZE, SIZE, 3), 255, np.uint8)
+    assert det.detect(white).names == ["a"]  # b (0.7) is below the detector's 0.8
+    assert det.detect(white, conf=0.5).names == ["a", "b"]

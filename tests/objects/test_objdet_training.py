@@ -9,9 +9,9 @@ import onnx
 import pytest
 import torch
 
-from export.objdet import export_objdet
+from export.objdet import export_objdet, stamp
 from grasp.models.objdet import ObjDet, ObjDetConfig, load_objdet
-from grasp.objdet_post import LAYOUT_GRASP, OnnxObjectDetector
+from grasp.objdet_post import DEFAULT_CONF, LAYOUT_GRASP, OnnxObjectDetector
 from grasp.training.objdet import ObjDetTrainConfig, augment, build_objdet_targets, train_objdet
 from sim.tool_scenes import ToolSceneConfig, write_dataset
 from sim.tools import TOOL_CLASSES
@@ -41,8 +41,10 @@ def test_training_run_checkpoint_and_export(tiny_data, tmp_path):
     assert max(report.max_abs_diff.values()) < 1e-3
     meta = {p.key: p.value for p in onnx.load(str(tmp_path / "objdet.onnx")).metadata_props}
     assert json.loads(meta["classes"]) == list(TOOL_CLASSES) and meta["model_name"] == "objdet"
+    assert meta["object_scale"] == "0.7" and float(meta["conf_threshold"]) == DEFAULT_CONF
     det = OnnxObjectDetector(tmp_path / "objdet.onnx")
     assert det.info.layout == LAYOUT_GRASP and det.classes == TOOL_CLASSES
+    assert det.info.object_scale == pytest.approx(0.7)  # the tool scenes' 1.66 mm per pixel
     res = det.detect(np.zeros((200, 300, 3), np.uint8), conf=0.0, max_det=5)
     assert len(res) == 5 and res.boxes.shape == (5, 4)
 
@@ -78,3 +80,17 @@ def test_augment_keeps_boxes_on_the_object():
         out, b = augment(img, box, rng)
         x0, y0, x1, y1 = b[0].astype(int)
         assert out[y0:y1, x0:x1].mean() > 200 and out.dtype == np.float32
+
+
+def test_stamp_rewrites_version_and_threshold_only(tmp_path):
+    from tests.objects.conftest import build_grasp_layout_model
+
+    src = build_grasp_layout_model(tmp_path / "a.onnx", np.array([[0, 0, 8, 8]], float), np.array([[0.5]]), ["x"], 32)
+    meta = stamp(src, tmp_path / "b.onnx", "2", 0.37)
+    assert meta["model_version"] == "2" and meta["conf_threshold"] == "0.37" and meta["object_scale"] == "0.7"
+    det = OnnxObjectDetector(tmp_path / "b.onnx")
+    assert det.info.conf == pytest.approx(0.37) and det.classes == ("x",)
+    a, b = onnx.load(str(src)), onnx.load(str(tmp_path / "b.onnx"))
+    assert a.graph == b.graph  # same weights
+    with pytest.raises(ValueError, match="conf_threshold"):
+        stamp(src, tmp_path / "c.onnx", "3", 1.2)

@@ -22,7 +22,7 @@ from grasp.objdet_post import ObjectBoxes
 from grasp.objects import shrink_box
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 from service.engine import DETECTOR, read_model_info
-from service.standin import write_standin_models
+from service.standin import OBJECT_SCALE, write_standin_models
 
 CLASSES = ["hammer", "pliers", "wrench"]
 DET_SIZE = 128
@@ -33,7 +33,8 @@ FRAME = 256
 SCALE = 224 / FRAME  # the whole frame into the grasp network
 
 
-def build_detector(path: Path) -> Path:
+def build_detector(path: Path, extra: dict[str, str] | None = None) -> Path:
+    """The stand-in detector (``extra``: more metadata, e.g. ``conf_threshold``, ``object_scale``)."""
     nodes = [
         helper.make_node("ReduceMean", ["image"], ["mean"], axes=[1, 2, 3], keepdims=1),
         helper.make_node("Div", ["mean", "full"], ["level4"]),
@@ -59,7 +60,7 @@ def build_detector(path: Path) -> Path:
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 8
     helper.set_model_props(model, {"model_name": "objdet", "model_version": "test", "input_size": str(DET_SIZE),
-                                   "classes": json.dumps(CLASSES)})
+                                   "classes": json.dumps(CLASSES), **(extra or {})})
     onnx.checker.check_model(model, full_check=True)
     onnx.save(model, str(path))
     return path
@@ -230,3 +231,20 @@ def test_no_detector_loaded(tmp_path):
         r = client.post("/grasps", params={"object": "pliers"}, content=encode(_frame(), "PNG"),
                         headers={"Content-Type": "image/png"})
         assert r.status_code == 422 and "no object detector" in r.json()["error"]["message"]
+
+
+def test_detector_threshold_and_physical_framing_from_its_metadata(tmp_path):
+    # the detector says it sees objects at half the grasp net's scale and needs 0.75 confidence: a 256 px frame
+    # sent at SCALE reaches it at SCALE / 2 (112 px of white in its 128 px input, 8 px grey around), so every
+    # score is x 0.87: pliers 0.78 and 0.61, hammer 0.70 -> one pliers, and no hammer although the default
+    # threshold (0.25) would find one
+    write_standin_models(tmp_path)
+    build_detector(tmp_path / "objdet.onnx", {"conf_threshold": "0.75", "object_scale": str(OBJECT_SCALE / 2)})
+    level = (112**2 * 255 + (128**2 - 112**2) * 114) / 128**2 / 255
+    with running(make_settings(tmp_path)) as run, httpx.Client(base_url=run.url, timeout=30) as client:
+        body = _post(client, object="pliers").json()
+        assert body["found"] is True and len(body["objects"]) == 1
+        assert body["objects"][0]["score"] == pytest.approx(0.9 * level, abs=1e-3)
+        np.testing.assert_allclose(body["objects"][0]["box"], (BOXES[0] - 8) / (SCALE / 2), atol=1e-3)
+        hammer = _post(client, object="hammer").json()
+        assert hammer["found"] is False and hammer["grasps"] == [] and "no hammer" in hammer["message"]

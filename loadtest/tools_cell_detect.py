@@ -1,0 +1,165 @@
+"""The object detector on the simulated robot cell's camera frames: mAP, per-tool recall and the absent-tool
+scores that choose its confidence threshold.
+
+Tool scenes (``sim.tool_scenes``, split ``heldout``, indices ``start .. start + scenes - 1``) are rebuilt on the
+cell's table exactly as ``robot pick --sim --object`` does (:func:`robot.simulated.tools.place_tool_scene`),
+rendered by the calibrated camera (640x480), and the detector runs on each frame as the service frames it:
+``letterbox`` (the whole frame fitted into the input) and ``physical`` (the frame at the calibration's
+metres per pixel carried to the detector's training scale, :meth:`grasp.objdet_post.DetectorInfo.frame_scale`).
+Ground truth: each tool's box from the camera's segmentation.
+
+Threshold rule (``--choose``): on validation scenes (``sim.defaults.VALIDATION_TOOL_SCENE_START``, disjoint
+from the held-out scenes the figures use and from the training split), a request for a tool that is not in
+view is "found" when a detection of that class scores at least the threshold; the chosen threshold is the
+lowest on a 0.01 grid above every such absent-tool score, so no absent-tool validation request is found.
+
+``python loadtest/tools_cell_detect.py --start 50000 --scenes 150 --choose --out runs/tools/validation.json``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from grasp.evaluation.detection import class_ap
+from grasp.framing import DEFAULT_SCALE, scale_for
+from grasp.objdet_post import OnnxObjectDetector
+from robot.calibration import load_calibration
+from robot.simulated.tools import place_tool_scene
+from robot.simulated.world import SimWorld, stdout_to_stderr
+from sim.defaults import VALIDATION_TOOL_SCENE_START
+from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
+
+MAP_CONF = 0.01  # detections kept for mAP and the per-class top scores
+IOU = 0.5
+THRESHOLD_STEP = 0.01
+FRAMINGS = ("letterbox", "physical")
+
+
+def choose_threshold(absent_scores: list[float], step: float = THRESHOLD_STEP) -> float:
+    """The lowest threshold on a ``step`` grid above every absent-tool score (no absent request is found)."""
+    top = max(absent_scores, default=0.0)
+    return round(max(step, math.floor(top / step + 1e-9) * step + step), 6)
+
+
+def _gt(world: SimWorld, placed) -> list[tuple[str, tuple[float, float, float, float]]]:
+    seg = world.segmentation()
+    out = []
+    for o in placed:
+        if o.cls is None:
+            continue
+        ys, xs = np.nonzero(seg == o.body)
+        if not xs.size:  # moved out of view while the rebuilt scene settled
+            continue
+        out.append((o.cls, (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))))
+    return out
+
+
+def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, scale: float | None = None,
+            object_scale: float | None = None, progress: bool = True) -> dict:
+    """Per framing: mAP@0.5 and AP per class on the cell's frames, and per scene the top score of every class
+    (``object_scale``: the detector's training scale where its metadata states none)."""
+    calib = load_calibration(config)
+    classes = list(detector.classes)
+    grasp_scale = scale if scale is not None else scale_for(calib.table_metres_per_pixel())
+    info = detector.info if object_scale is None else replace(detector.info, object_scale=object_scale)
+    det_scale = info.frame_scale(grasp_scale, DEFAULT_SCALE)
+    if det_scale is None:
+        raise ValueError(f"{detector.path} states no object_scale: give --object-scale")
+    scales = {"letterbox": None, "physical": det_scale}
+    world = SimWorld(calib, seed=0)
+    with stdout_to_stderr():
+        tool_world = ToolWorld()
+    preds: dict[str, list] = {f: [] for f in FRAMINGS}
+    gts, rows = [], []
+    try:
+        for j in tqdm(range(start, start + scenes), desc="cell frames", disable=not progress):
+            with stdout_to_stderr():
+                spec = make_tool_scene(tool_world, scene_seed("heldout", j))
+                world.clear_objects()
+                placed = place_tool_scene(world, spec)
+            truth = _gt(world, placed)
+            if not truth:
+                continue
+            rgb = world.render()[0]
+            gts.append((np.array([b for _, b in truth], float).reshape(-1, 4),
+                        np.array([classes.index(c) for c, _ in truth], int)))
+            row: dict = {"scene": j, "in_view": sorted({c for c, _ in truth}), "top": {}}
+            for f in FRAMINGS:
+                d = detector.detect(rgb, conf=MAP_CONF, scale=scales[f])
+                preds[f].append((d.boxes, d.scores, d.class_ids))
+                row["top"][f] = {c: round(float(d.scores[d.class_ids == k].max(initial=0.0)), 4)
+                                 for k, c in enumerate(classes)}
+            rows.append(row)
+    finally:
+        tool_world.close()
+        world.close()
+    out: dict = {"scenes": f"sim.tool_scenes heldout {start}-{start + scenes - 1} in the cell ({config})",
+                 "frames": len(rows), "grasp_scale": round(grasp_scale, 4),
+                 "detector_scale": {f: (round(s, 4) if s else None) for f, s in scales.items()},
+                 "detector": str(detector.path), "detector_version": detector.metadata.get("model_version"),
+                 "framings": {}, "rows": rows}
+    for f in FRAMINGS:
+        ap = {c: class_ap(preds[f], gts, k, IOU) for k, c in enumerate(classes)}
+        valid = [v for v in ap.values() if not math.isnan(v)]
+        out["framings"][f] = {"map50": round(float(np.mean(valid)), 4) if valid else None,
+                              "ap50": {c: (None if math.isnan(v) else round(v, 4)) for c, v in ap.items()}}
+    return out
+
+
+def absent_scores(rows: list[dict], framing: str) -> list[float]:
+    """The top score of every class not in view, over all frames (one per absent-tool request)."""
+    return [s for r in rows for c, s in r["top"][framing].items() if c not in r["in_view"]]
+
+
+def recall_at(rows: list[dict], framing: str, threshold: float) -> dict[str, float | None]:
+    """Per class: the fraction of frames with it in view where a detection of it scores >= ``threshold``."""
+    out: dict[str, float | None] = {}
+    for c in rows[0]["top"][framing] if rows else ():
+        hits = [r["top"][framing][c] >= threshold for r in rows if c in r["in_view"]]
+        out[c] = round(sum(hits) / len(hits), 4) if hits else None
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--detector", default="models/objdet.onnx")
+    ap.add_argument("--config", default="robot/configs/sim_fixed_camera.yaml")
+    ap.add_argument("--start", type=int, default=VALIDATION_TOOL_SCENE_START)
+    ap.add_argument("--scenes", type=int, default=150)
+    ap.add_argument("--scale", type=float, help="grasp-net frame scale (default: from the calibration)")
+    ap.add_argument("--object-scale", type=float,
+                    help="the detector's training scale (net px per Cornell px) where its metadata has none")
+    ap.add_argument("--choose", action="store_true", help="choose the threshold (validation scenes only)")
+    ap.add_argument("--thresholds", default="0.25,0.3", help="also report recall / false found at these")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    det = OnnxObjectDetector(args.detector)
+    res = measure(det, args.config, args.start, args.scenes, args.scale, args.object_scale, not args.quiet)
+    for f in FRAMINGS:
+        absent = absent_scores(res["rows"], f)
+        stats = res["framings"][f]
+        stats["absent_requests"] = len(absent)
+        stats["absent_top_score"] = round(max(absent, default=0.0), 4)
+        levels = [float(t) for t in args.thresholds.split(",") if t]
+        if det.info.conf not in levels:
+            levels.append(det.info.conf)
+        if args.choose:
+            stats["chosen_threshold"] = choose_threshold(absent)
+            levels.append(stats["chosen_threshold"])
+        stats["at"] = {str(t): {"false_found": sum(s >= t for s in absent), "recall": recall_at(res["rows"], f, t)}
+                       for t in sorted(set(levels))}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=1) + "\n")
+    print(json.dumps({k: v for k, v in res.items() if k != "rows"}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
