@@ -53,7 +53,6 @@ from sim.trial import execute, scene_layout
 
 REPO = Path(__file__).resolve().parents[1]
 MAP_CONF = 0.01  # detections kept for mAP
-PICK_CONF = 0.3  # detections that count as "found" for a request
 GRASP_TOP_K = 100
 HTTP_TIMEOUT_S = 30.0
 SHEET_TILE, SHEET_COLUMNS, SHEET_MAX = 192, 6, 48
@@ -150,8 +149,9 @@ def run(args: argparse.Namespace) -> dict:
             t1 = time.perf_counter()
             ranked = grasp.predict(obs.rgb)
             t2 = time.perf_counter()
+            kept = dets_all.scores >= detector.info.conf  # the detector's threshold, as in the service
             dets = ObjectBoxes(
-                *(a[dets_all.scores >= PICK_CONF] for a in (dets_all.boxes, dets_all.scores, dets_all.class_ids)),
+                *(a[kept] for a in (dets_all.boxes, dets_all.scores, dets_all.class_ids)),
                 classes,
             )
             if args.url:

@@ -38,6 +38,7 @@ from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 
 MAP_CONF = 0.01  # detections kept for mAP and the per-class top scores
 IOU = 0.5
+KEEP_CONF = 0.05  # detections written per frame (class, score, box) for later analysis
 THRESHOLD_STEP = 0.01
 FRAMINGS = ("letterbox", "physical")
 
@@ -62,9 +63,10 @@ def _gt(world: SimWorld, placed) -> list[tuple[str, tuple[float, float, float, f
 
 
 def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, scale: float | None = None,
-            object_scale: float | None = None, progress: bool = True) -> dict:
+            object_scale: float | None = None, progress: bool = True, detections: bool = False) -> dict:
     """Per framing: mAP@0.5 and AP per class on the cell's frames, and per scene the top score of every class
-    (``object_scale``: the detector's training scale where its metadata states none)."""
+    (``object_scale``: the detector's training scale where its metadata states none; ``detections``: also each
+    frame's detections and ground truth)."""
     calib = load_calibration(config)
     classes = list(detector.classes)
     grasp_scale = scale if scale is not None else scale_for(calib.table_metres_per_pixel())
@@ -96,6 +98,13 @@ def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, 
                 preds[f].append((d.boxes, d.scores, d.class_ids))
                 row["top"][f] = {c: round(float(d.scores[d.class_ids == k].max(initial=0.0)), 4)
                                  for k, c in enumerate(classes)}
+                if detections:
+                    keep = d.scores >= KEEP_CONF
+                    row.setdefault("detections", {})[f] = [
+                        [classes[int(k)], round(float(sc), 4), *(round(float(v), 1) for v in b)]
+                        for b, sc, k in zip(d.boxes[keep], d.scores[keep], d.class_ids[keep], strict=True)]
+            if detections:
+                row["truth"] = [[c, *b] for c, b in truth]
             rows.append(row)
     finally:
         tool_world.close()
@@ -138,11 +147,13 @@ def main(argv: list[str] | None = None) -> None:
                     help="the detector's training scale (net px per Cornell px) where its metadata has none")
     ap.add_argument("--choose", action="store_true", help="choose the threshold (validation scenes only)")
     ap.add_argument("--thresholds", default="0.25,0.3", help="also report recall / false found at these")
+    ap.add_argument("--detections", action="store_true", help="also write each frame's detections and truth")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     det = OnnxObjectDetector(args.detector)
-    res = measure(det, args.config, args.start, args.scenes, args.scale, args.object_scale, not args.quiet)
+    res = measure(det, args.config, args.start, args.scenes, args.scale, args.object_scale, not args.quiet,
+                  args.detections)
     for f in FRAMINGS:
         absent = absent_scores(res["rows"], f)
         stats = res["framings"][f]

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Fetching each of the six tools in the simulated Baxter cell (docs/OBJECTS.md, "The simulated Baxter fetching a
+# tool"): a service started from this checkout with the shipped models, then for every tool and seed
+# `robot pick --sim --object TOOL` on held-out tool scenes (seed k from scene 100000 + 1000 (k - 1), so the seeds
+# see different scenes), 20 % of the trials on scenes without the tool.  Reports: docs/objects/cell/TOOL-seedK.json,
+# the table: docs/objects/cell/summary.json (python scripts/tools_cell_table.py).
+# Usage: scripts/tools_cell.sh [TRIALS=10] [SEEDS="1 2 3 4"]   (MODELS=folder, OUT=reports folder to change them)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TRIALS=${1:-10}
+SEEDS=${2:-"1 2 3 4"}
+PY=${PYTHON:-python}
+GRPC_PORT=${GRPC_PORT:-50233}
+HTTP_PORT=${HTTP_PORT:-18233}
+OUT=${OUT:-docs/objects/cell}
+MODELS=${MODELS:-models}
+mkdir -p "$OUT" runs/tools-cell
+GRASP_SESSIONS=1 nice -n 10 "$PY" -m service --models "$MODELS" --grpc-port "$GRPC_PORT" --http-port "$HTTP_PORT" \
+    --host 127.0.0.1 > "runs/tools-cell/service-$GRPC_PORT.log" 2>&1 &
+SERVICE=$!
+trap 'kill $SERVICE' EXIT
+for _ in $(seq 120); do  # models loaded and warm
+  "$PY" -c "import urllib.request as u; u.urlopen('http://127.0.0.1:$HTTP_PORT/v2/health/ready', timeout=2)" \
+      2> /dev/null && break
+  sleep 1
+done
+for tool in hammer screwdriver wrench pliers spanner file; do
+  for seed in $SEEDS; do
+    nice -n 10 "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
+        --service "127.0.0.1:$GRPC_PORT" --object "$tool" --trials "$TRIALS" --seed "$seed" --absent 0.2 \
+        --scene-start $((100000 + 1000 * (seed - 1))) --report "$OUT/$tool-seed$seed.json" \
+        > /dev/null 2> "runs/tools-cell/$(basename "$OUT")-$tool-seed$seed.log"
+    echo "$tool seed $seed: $(date -u +%T)"
+  done
+done
+"$PY" scripts/tools_cell_table.py "$OUT"
