@@ -233,8 +233,10 @@ open_routes = APIRouter()
 @open_routes.get("/objects", summary="Object classes the loaded detector finds (for ?object=)")
 async def objects(pipeline: Pipeline) -> dict:
     det = pipeline.object_detector
+    info = det.detector if det else None
     return {"detector": det.alias if det else None, "detector_version": det.version if det else None,
-            "classes": list(pipeline.object_classes), "rules": list(RULES)}
+            "classes": list(pipeline.object_classes), "rules": list(RULES),
+            "conf_threshold": info.conf if info else None, "object_scale": info.object_scale if info else None}
 
 
 @open_routes.get("/", response_class=HTMLResponse, include_in_schema=False)

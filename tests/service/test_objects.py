@@ -104,6 +104,7 @@ def test_objects_lists_the_classes(http):
     body = http.get("/objects").json()
     assert body["detector"] == "objdet" and body["classes"] == CLASSES
     assert body["rules"] == ["highest_score", "nearest_centroid"]
+    assert body["conf_threshold"] == 0.25 and body["object_scale"] is None  # no metadata: defaults, letterbox
 
 
 def test_grasps_only_on_the_requested_object(http):
@@ -242,6 +243,8 @@ def test_detector_threshold_and_physical_framing_from_its_metadata(tmp_path):
     build_detector(tmp_path / "objdet.onnx", {"conf_threshold": "0.75", "object_scale": str(OBJECT_SCALE / 2)})
     level = (112**2 * 255 + (128**2 - 112**2) * 114) / 128**2 / 255
     with running(make_settings(tmp_path)) as run, httpx.Client(base_url=run.url, timeout=30) as client:
+        listed = client.get("/objects").json()
+        assert listed["conf_threshold"] == 0.75 and listed["object_scale"] == pytest.approx(OBJECT_SCALE / 2)
         body = _post(client, object="pliers").json()
         assert body["found"] is True and len(body["objects"]) == 1
         assert body["objects"][0]["score"] == pytest.approx(0.9 * level, abs=1e-3)
