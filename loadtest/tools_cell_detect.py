@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from grasp.evaluation.detection import class_ap
+from grasp.evaluation.detection import class_ap, no_false_found_threshold
 from grasp.framing import DEFAULT_SCALE, scale_for
 from grasp.objdet_post import OnnxObjectDetector
 from robot.calibration import load_calibration
@@ -39,14 +39,7 @@ from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 MAP_CONF = 0.01  # detections kept for mAP and the per-class top scores
 IOU = 0.5
 KEEP_CONF = 0.05  # detections written per frame (class, score, box) for later analysis
-THRESHOLD_STEP = 0.01
 FRAMINGS = ("letterbox", "physical")
-
-
-def choose_threshold(absent_scores: list[float], step: float = THRESHOLD_STEP) -> float:
-    """The lowest threshold on a ``step`` grid above every absent-tool score (no absent request is found)."""
-    top = max(absent_scores, default=0.0)
-    return round(max(step, math.floor(top / step + 1e-9) * step + step), 6)
 
 
 def _gt(world: SimWorld, placed) -> list[tuple[str, tuple[float, float, float, float]]]:
@@ -163,7 +156,7 @@ def main(argv: list[str] | None = None) -> None:
         if det.info.conf not in levels:
             levels.append(det.info.conf)
         if args.choose:
-            stats["chosen_threshold"] = choose_threshold(absent)
+            stats["chosen_threshold"] = no_false_found_threshold(absent)
             levels.append(stats["chosen_threshold"])
         stats["at"] = {str(t): {"false_found": sum(s >= t for s in absent), "recall": recall_at(res["rows"], f, t)}
                        for t in sorted(set(levels))}

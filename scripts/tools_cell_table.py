@@ -46,13 +46,14 @@ def summarise(folder: Path) -> dict:
 
 def markdown(summary: dict) -> str:
     rows = ["| tool | delivered, mean ± stdev over seeds | present trials: delivered / not found / wrong object / "
-            "nothing (missed, dropped, other) | absent trials: arm moved |", "| --- | --- | --- | --- |"]
+            "nothing held (missed, dropped, other stages) | absent trials: arm moved |", "| --- | --- | --- | --- |"]
     for tool, s in summary.items():
         o = s["present_outcomes"]
         nothing = {k.split(":", 1)[1]: v for k, v in o.items() if k.startswith("nothing:")}
         other = sum(v for k, v in nothing.items() if k not in ("missed", "dropped"))
+        spread = f" ± {100 * s['delivered_stdev']:.0f}" if s["delivered_stdev"] is not None else ""
         rows.append(
-            f"| {tool} | {100 * s['delivered_mean']:.0f} ± {100 * (s['delivered_stdev'] or 0):.0f} % | "
+            f"| {tool} | {100 * s['delivered_mean']:.0f}{spread} % | "
             f"{o.get('delivered', 0)} / {o.get('not_found', 0)} / {o.get('wrong_object', 0)} / "
             f"{nothing.get('missed', 0)}, {nothing.get('dropped', 0)}, {other} of {s['present_trials']} | "
             f"{s['absent_moved']} of {s['absent_trials']} |"

@@ -6,10 +6,15 @@ a class over all images are sorted by score, each is a true positive when it
 matches an unmatched ground-truth box of its class with IoU >= the threshold
 (greedy, best IoU first), and precision is made monotone before integrating.
 Classes without ground truth are left out of the mean (their AP is NaN).
+
+:func:`no_false_found_threshold` is the rule that sets a detector's confidence
+threshold for object requests: the lowest on a grid above every score a
+detection of a requested class got on validation frames without that class.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -18,6 +23,16 @@ from grasp.objdet_post import box_iou
 
 Prediction = tuple[np.ndarray, np.ndarray, np.ndarray]  # boxes (N, 4), scores (N,), class ids (N,)
 GroundTruth = tuple[np.ndarray, np.ndarray]  # boxes (M, 4), class ids (M,)
+THRESHOLD_STEP = 0.01
+
+
+def no_false_found_threshold(absent_scores: Sequence[float], step: float = THRESHOLD_STEP) -> float:
+    """The lowest threshold on a ``step`` grid strictly above every absent-class score: with it no request for
+    a class that is not in the frame is answered "found" (one score per such request: its class's best)."""
+    if not step > 0:
+        raise ValueError(f"step must be positive, got {step}")
+    top = max(absent_scores, default=0.0)
+    return round((math.floor(top / step + 1e-9) + 1) * step, 6)
 
 
 def average_precision(recall: np.ndarray, precision: np.ndarray) -> float:

@@ -56,3 +56,16 @@ def test_all_point_interpolation():
 def test_length_mismatch_is_an_error():
     with pytest.raises(ValueError):
         mean_average_precision([], [_g([BOX_A], [0])], 1)
+
+
+def test_threshold_rule_no_false_found():
+    from grasp.evaluation.detection import no_false_found_threshold
+
+    assert no_false_found_threshold([0.12, 0.621, 0.3]) == 0.63  # above the worst absent score, 0.01 grid
+    assert no_false_found_threshold([0.2, 0.62]) == 0.63  # a score on the grid is itself excluded
+    assert no_false_found_threshold([0.05], step=0.1) == 0.1
+    assert no_false_found_threshold([]) == 0.01
+    t = no_false_found_threshold([0.44, 0.5])
+    assert not any(s >= t for s in [0.44, 0.5])
+    with pytest.raises(ValueError):
+        no_false_found_threshold([0.1], step=0)
