@@ -29,6 +29,6 @@ out = {"model": "models/multigrasp.onnx", "seeds": seeds, "objects": "900-999", 
        "reliability": reliability(s, y)}
 Path("docs/figures/calibration-heldout.json").write_text(json.dumps(out, indent=1) + "\n")
 reliability_diagram(s, y, "docs/figures/reliability-heldout.png",
-                    f"shipped multi-grasp, held-out objects 900-999, seeds {seeds}")
+                    f"shipped multi-grasp\nheld-out objects 900-999, seeds {', '.join(map(str, seeds))}")
 print(json.dumps({k: v for k, v in out.items() if k != "reliability"}))
 PY
