@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from grasp.data import CornellDataset
@@ -186,5 +187,31 @@ def test_todays_generator_reproduces_the_shared_scenes(tmp_path):
         (out / f"pcd10000{i}cpos.txt").parent.mkdir(exist_ok=True)
         (out / f"pcd10000{i}cpos.txt").write_text("")
     assert main(["generate", "--out", str(out), "--workers", "1", *args]) == 0
-    for suffix in ("scene.json", "trials.json", "cpos.txt", "cneg.txt"):
-        assert (out / f"pcd100004{suffix}").read_bytes() == (SHARED_SCENES / f"pcd100004{suffix}").read_bytes()
+    # Equal up to the last bits of a float: SIMD paths differ between CPUs in the final ulp (a width of
+    # 47.49999973853357 here against 47.499999738533575 in the shared file); every other value exactly.
+    for suffix in ("scene.json", "trials.json"):
+        _assert_same_values(json.loads((out / f"pcd100004{suffix}").read_text()),
+                            json.loads((SHARED_SCENES / f"pcd100004{suffix}").read_text()))
+    for suffix in ("cpos.txt", "cneg.txt"):
+        ours, shared = ((d / f"pcd100004{suffix}").read_text().split() for d in (out, SHARED_SCENES))
+        assert len(ours) == len(shared) > 0
+        np.testing.assert_allclose(np.array(ours, float), np.array(shared, float), rtol=FLOAT_RTOL, atol=0)
+
+
+FLOAT_RTOL = 1e-12
+
+
+def _assert_same_values(a, b, where: str = "") -> None:
+    """Equal JSON values; floats within FLOAT_RTOL."""
+    if isinstance(a, float) or isinstance(b, float):
+        assert a == pytest.approx(b, rel=FLOAT_RTOL, abs=0), where
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and sorted(a) == sorted(b), where
+        for k in a:
+            _assert_same_values(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same_values(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where
