@@ -81,6 +81,17 @@ def _add_scene_options(p: argparse.ArgumentParser, objects: str) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_object_scale(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--object-scale",
+        type=float_range,
+        default=(1.0, 1.0),
+        metavar="LO-HI",
+        help="multiplier of every object's scale, log-uniform per object, e.g. 0.5-2.0 (default 1: "
+        "random_urdfs x0.55-0.8, named objects and tools their own size)",
+    )
+
+
 def _add_evaluation_scenes(p: argparse.ArgumentParser, single: int, clutter: int, out_help: str) -> None:
     """The scene options of ``evaluate`` and ``calibrate`` (read back by ``_evaluate_config``)."""
     p.add_argument("--single", type=int, default=single, help="single-object scenes")
@@ -88,6 +99,7 @@ def _add_evaluation_scenes(p: argparse.ArgumentParser, single: int, clutter: int
     p.add_argument("--min-objects", type=int, default=3)
     p.add_argument("--max-objects", type=int, default=6)
     p.add_argument("--out", required=True, type=Path, help=out_help)
+    _add_object_scale(p)
     _add_scene_options(p, EVAL_OBJECTS)
 
 
@@ -104,14 +116,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--max-objects", type=int, default=6)
     g.add_argument("--antipodal", type=int, default=DEFAULT_ANTIPODAL, help="antipodal candidates per object")
     g.add_argument("--random", type=int, default=DEFAULT_RANDOM, help="random candidates per object")
-    g.add_argument(
-        "--object-scale",
-        type=float_range,
-        default=(1.0, 1.0),
-        metavar="LO-HI",
-        help="multiplier of every object's scale, log-uniform per object, e.g. 0.5-2.0 (default 1: "
-        "random_urdfs x0.55-0.8, named objects and tools their own size)",
-    )
+    _add_object_scale(g)
     g.add_argument(
         "--camera-height",
         type=float_range,
@@ -220,6 +225,7 @@ def _evaluate_config(args: argparse.Namespace) -> EvaluateConfig:
         seed=args.seed,
         physics=args.physics,
         randomise=not args.no_randomise,
+        object_scale=args.object_scale,
     )
 
 

@@ -29,6 +29,7 @@ from grasp.geometry import to_corners
 from sim.defaults import EVAL_OBJECTS
 from sim.objects import parse_objects
 from sim.planners import Planner
+from sim.randomise import DrawOptions
 from sim.scene import IMAGE_SIZE, PHYSICS_MODES, SceneSpec, World, make_scene
 from sim.trial import execute, scene_layout
 
@@ -58,6 +59,7 @@ class EvaluateConfig:
     physics: str = "randomised"
     randomise: bool = True
     image_size: int = IMAGE_SIZE
+    object_scale: tuple[float, float] = (1.0, 1.0)  # multiplier of every object's scale (log-uniform)
 
     def validate(self) -> None:
         if self.physics not in PHYSICS_MODES:
@@ -65,6 +67,10 @@ class EvaluateConfig:
         if not 1 <= self.min_objects <= self.max_objects:
             raise ValueError("need 1 <= min_objects <= max_objects")
         parse_objects(self.objects)
+        self.draw_options().validate(self.randomise)
+
+    def draw_options(self) -> DrawOptions:
+        return DrawOptions(object_scale=tuple(self.object_scale))
 
 
 @dataclass
@@ -89,12 +95,14 @@ def eval_scenes(world: World, cfg: EvaluateConfig) -> tuple[list[SceneSpec], lis
     single, clutter = [], []
     for i in range(cfg.single_scenes):
         seed = int(np.random.SeedSequence([cfg.seed, SINGLE, i]).generate_state(1)[0])
-        single.append(make_scene(world, seed, refs, 1, cfg.physics, cfg.randomise, cfg.image_size))
+        single.append(make_scene(world, seed, refs, 1, cfg.physics, cfg.randomise, cfg.image_size,
+                                 cfg.draw_options()))
     for i in range(cfg.clutter_scenes):
         ss = np.random.SeedSequence([cfg.seed, CLUTTER, i])
         seed, count = (int(v) for v in ss.generate_state(2))
         n = int(np.random.default_rng(count).integers(cfg.min_objects, cfg.max_objects + 1))
-        clutter.append(make_scene(world, seed, refs, n, cfg.physics, cfg.randomise, cfg.image_size))
+        clutter.append(make_scene(world, seed, refs, n, cfg.physics, cfg.randomise, cfg.image_size,
+                                  cfg.draw_options()))
     return single, clutter
 
 

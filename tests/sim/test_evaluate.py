@@ -14,7 +14,7 @@ import pytest
 from grasp.geometry import angle_diff, to_corners
 from grasp.postprocess import grasps_to_json
 from sim.cli import main
-from sim.evaluate import CLUTTER_FACTOR, EvaluateConfig, run_evaluation
+from sim.evaluate import CLUTTER_FACTOR, EvaluateConfig, eval_scenes, run_evaluation
 from sim.objects import parse_objects
 from sim.planners import (
     HeuristicPlanner,
@@ -146,3 +146,15 @@ def test_mask_heuristic_geometry():
     assert abs(rect[0] - bar[0]) < 1 and abs(rect[1] - bar[1]) < 1
     assert angle_diff(rect[4], bar[4]) < np.deg2rad(3)
     assert rect[2] == pytest.approx(bar[2] + 4, abs=2)
+
+
+def test_object_scale_draws_the_same_scenes_with_scaled_objects(world):
+    base = EvaluateConfig(single_scenes=2, clutter_scenes=0, seed=4)
+    big = EvaluateConfig(single_scenes=2, clutter_scenes=0, seed=4, object_scale=(2.0, 2.0))
+    (a, _), (b, _) = eval_scenes(world, base), eval_scenes(world, big)
+    assert [o.key for s in a for o in s.objects] == [o.key for s in b for o in s.objects]
+    for sa, sb in zip(a, b, strict=True):
+        for oa, ob in zip(sa.objects, sb.objects, strict=True):
+            assert ob.scale == pytest.approx(2 * oa.scale)
+    with pytest.raises(ValueError, match="object scale"):
+        EvaluateConfig(object_scale=(2.0, 1.0)).validate()
