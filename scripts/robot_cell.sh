@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The simulated Baxter cell (robot pick --sim, held-out random_urdfs 900-999) with the shipped models and with
 # v3 side by side: seeds 1-4 x 30 trials each (seed 0 was used while developing).  Each model set is served by
-# its own service on loopback.  Writes runs/robot-cell/<name>-sS.json and docs/figures/robot-pick-sim.json.
+# its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in docs/figures/robot-cell/
+# and docs/figures/robot-pick-sim.json.
 # Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -37,4 +38,9 @@ for name in ("shipped", "v3"):
                  "outcomes": dict(sum((Counter(r["outcomes"]) for r in reports), Counter()))}
     print(name, f"{out[name]['mean']:.3f} ± {out[name]['stdev']:.3f}", rates, out[name]["outcomes"])
 Path("docs/figures/robot-pick-sim.json").write_text(json.dumps(out, indent=1) + "\n")
+Path("docs/figures/robot-cell").mkdir(exist_ok=True)
+for name in ("shipped", "v3"):
+    for s in seeds:  # the per-trial records, so a rerun can be compared trial by trial
+        src = Path(f"runs/robot-cell/{name}-s{s}.json")
+        Path(f"docs/figures/robot-cell/{src.name}").write_text(src.read_text())
 PY
