@@ -22,7 +22,10 @@ so tools reach it at the size it was trained on whatever the camera.  Without a
 scale (or a stated ``object_scale``) frames are letterboxed into the square
 input (scaled to fit, centred, padded with grey).  Boxes are mapped back to
 frame pixels.  ``conf_threshold`` in the metadata is the detector's confidence
-threshold (chosen on validation scenes; :data:`DEFAULT_CONF` without one).  No
+threshold (chosen on validation scenes; :data:`DEFAULT_CONF` without one);
+``conf_thresholds`` (JSON ``{class: threshold}``, optional) overrides it per
+class: a detection labelled C is kept iff its score >= C's threshold
+(:meth:`DetectorInfo.conf_of`), so a request for C is "found" at C's.  No
 torch; :class:`OnnxObjectDetector` imports onnxruntime when constructed.
 """
 
@@ -30,7 +33,7 @@ from __future__ import annotations
 
 import ast
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -45,6 +48,7 @@ PAD_VALUE = 114
 ULTRALYTICS_INPUT_SCALE = 1.0 / 255.0
 DEFAULT_CONF = 0.25  # detectors whose metadata has no conf_threshold
 CONF_KEY, OBJECT_SCALE_KEY = "conf_threshold", "object_scale"  # detector metadata_props
+CLASS_CONF_KEY = "conf_thresholds"  # metadata_props: JSON {class: threshold}; classes without one use CONF_KEY's
 DEFAULT_IOU = 0.5
 DEFAULT_MAX_DET = 50
 BOX_COORDS = 4
@@ -91,10 +95,19 @@ class DetectorInfo:
     input_scale: float = 1.0  # multiply 0..255 RGB by this
     conf: float = DEFAULT_CONF  # confidence threshold: detections below it are not there
     object_scale: float | None = None  # detector px per Cornell camera px trained at (None: letterbox)
+    class_conf: dict[str, float] = field(default_factory=dict)  # per-class thresholds overriding ``conf``
 
     @property
     def num_classes(self) -> int:
         return len(self.classes)
+
+    def conf_of(self, name: str) -> float:
+        """The confidence threshold of class ``name``: its own where the metadata states one, else ``conf``."""
+        return self.class_conf.get(name, self.conf)
+
+    def thresholds(self) -> np.ndarray:
+        """The threshold of every class id (C,), for :func:`decode_outputs`."""
+        return np.array([self.conf_of(c) for c in self.classes], dtype=np.float64)
 
     def frame_scale(self, grasp_scale: float | None, grasp_object_scale: float) -> float | None:
         """Detector px per frame px for a frame a grasp model of ``grasp_object_scale`` sees at
@@ -109,6 +122,22 @@ def _ultralytics_names(text: str) -> tuple[str, ...]:
     if isinstance(names, dict):
         return tuple(str(names[k]) for k in sorted(names, key=int))
     return tuple(str(n) for n in names)
+
+
+def parse_class_conf(text: str | dict, classes: tuple[str, ...]) -> dict[str, float]:
+    """Per-class thresholds from ``conf_thresholds`` metadata (JSON ``{class: threshold}``), checked: every
+    class one of ``classes``, every threshold in [0, 1]."""
+    raw = json.loads(text) if isinstance(text, str) else dict(text)
+    if not isinstance(raw, dict):
+        raise ValueError(f"{CLASS_CONF_KEY} must be a JSON object {{class: threshold}}, got {text!r}")
+    out = {str(k): float(v) for k, v in raw.items()}
+    unknown = sorted(set(out) - set(classes))
+    if unknown:
+        raise ValueError(f"{CLASS_CONF_KEY} names classes the detector has not: {unknown}")
+    bad = {k: v for k, v in out.items() if not 0.0 <= v <= 1.0}
+    if bad:
+        raise ValueError(f"{CLASS_CONF_KEY} must be in [0, 1], got {bad}")
+    return out
 
 
 def detector_info(
@@ -128,7 +157,8 @@ def detector_info(
         scale = float(metadata[OBJECT_SCALE_KEY]) if OBJECT_SCALE_KEY in metadata else None
         if scale is not None and not scale > 0:
             raise ValueError(f"{OBJECT_SCALE_KEY} must be positive, got {scale}")
-        return DetectorInfo(LAYOUT_GRASP, input_name, size, classes, 1.0, conf, scale)
+        class_conf = parse_class_conf(metadata.get(CLASS_CONF_KEY, "{}"), classes)
+        return DetectorInfo(LAYOUT_GRASP, input_name, size, classes, 1.0, conf, scale, class_conf)
     if len(output_shapes) == 1 and len(output_shapes[0]) == 3:
         rows = output_shapes[0][1]
         if "names" in metadata:
@@ -228,13 +258,17 @@ def batched_nms(
     return nms(shifted, scores, iou, max_det)
 
 
+Conf = float | np.ndarray  # one threshold, or one per class id (C,)
+
+
 def _select(
-    boxes: np.ndarray, class_scores: np.ndarray, classes: tuple[str, ...], conf: float, iou: float, max_det: int
+    boxes: np.ndarray, class_scores: np.ndarray, classes: tuple[str, ...], conf: Conf, iou: float, max_det: int
 ) -> ObjectBoxes:
-    """Best class per candidate, confidence threshold, class-aware NMS."""
+    """Best class per candidate, its class's confidence threshold (``conf``: one, or one per class), class-aware
+    NMS."""
     cls = np.argmax(class_scores, axis=1) if class_scores.shape[1] else np.zeros(len(boxes), np.int64)
     score = class_scores[np.arange(len(boxes)), cls] if len(boxes) else np.zeros(0, np.float32)
-    ok = score >= conf
+    ok = score >= (np.asarray(conf, dtype=np.float64)[cls] if np.ndim(conf) else conf)
     boxes, score, cls = boxes[ok], score[ok], cls[ok]
     keep = batched_nms(boxes, score, cls, iou, max_det)
     return ObjectBoxes(
@@ -249,7 +283,7 @@ def decode_grasp_layout(
     boxes: np.ndarray,
     scores: np.ndarray,
     classes: tuple[str, ...] = (),
-    conf: float = DEFAULT_CONF,
+    conf: Conf = DEFAULT_CONF,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
 ) -> ObjectBoxes:
@@ -263,7 +297,7 @@ def decode_grasp_layout(
 def decode_ultralytics(
     output: np.ndarray,
     classes: tuple[str, ...] = (),
-    conf: float = DEFAULT_CONF,
+    conf: Conf = DEFAULT_CONF,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
 ) -> ObjectBoxes:
@@ -303,11 +337,13 @@ def decode_outputs(
     outputs: dict[str, np.ndarray],
     info: DetectorInfo,
     index: int = 0,
-    conf: float = DEFAULT_CONF,
+    conf: Conf | None = None,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
 ) -> ObjectBoxes:
-    """Decode image ``index`` of a batch of session outputs (name -> array), in detector-input pixels."""
+    """Decode image ``index`` of a batch of session outputs (name -> array), in detector-input pixels
+    (``conf`` None: the detector's thresholds, each class its own, :meth:`DetectorInfo.thresholds`)."""
+    conf = info.thresholds() if conf is None else conf
     if info.layout == LAYOUT_GRASP:
         return decode_grasp_layout(outputs["boxes"][index], outputs["scores"][index], info.classes, conf, iou, max_det)
     (out,) = outputs.values()
@@ -336,16 +372,15 @@ class OnnxObjectDetector:
     def detect(
         self,
         rgb: np.ndarray,
-        conf: float | None = None,
+        conf: Conf | None = None,
         iou: float = DEFAULT_IOU,
         max_det: int = DEFAULT_MAX_DET,
         scale: float | None = None,
     ) -> ObjectBoxes:
-        """Object boxes (frame pixels) in an RGB frame (H, W, 3) uint8; ``conf`` None: the detector's threshold;
+        """Object boxes (frame pixels) in an RGB frame (H, W, 3) uint8; ``conf`` None: the detector's thresholds;
         ``scale``: detector px per frame px (:meth:`DetectorInfo.frame_scale`), None: letterbox."""
         x, lb = to_input(rgb, self.info, scale)
         outs = self.session.run(self.output_names, {self.info.input_name: x})
-        conf = self.info.conf if conf is None else conf
         return decode_outputs(dict(zip(self.output_names, outs, strict=True)), self.info, 0, conf, iou, max_det).mapped(
             lb
         )

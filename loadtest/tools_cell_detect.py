@@ -11,7 +11,9 @@ Ground truth: each tool's box from the camera's segmentation.
 Threshold rule (``--choose``): on validation scenes (``sim.defaults.VALIDATION_TOOL_SCENE_START``, disjoint
 from the held-out scenes the figures use and from the training split), a request for a tool that is not in
 view is "found" when a detection of that class scores at least the threshold; the chosen threshold is the
-lowest on a 0.01 grid above every such absent-tool score, so no absent-tool validation request is found.
+lowest on a 0.01 grid above every such absent-tool score, so no absent-tool validation request is found;
+``chosen_thresholds``: the same rule per requested class (:func:`grasp.evaluation.detection.per_class_thresholds`,
+the global one for a class never absent), stamped as the detector's ``conf_thresholds`` (objdet v3).
 
 ``python loadtest/tools_cell_detect.py --start 50000 --scenes 150 --choose --out runs/tools/validation.json``
 """
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from grasp.evaluation.detection import class_ap, no_false_found_threshold
+from grasp.evaluation.detection import class_ap, no_false_found_threshold, per_class_thresholds
 from grasp.framing import DEFAULT_SCALE, scale_for
 from grasp.objdet_post import OnnxObjectDetector
 from robot.calibration import load_calibration
@@ -120,6 +122,12 @@ def absent_scores(rows: list[dict], framing: str) -> list[float]:
     return [s for r in rows for c, s in r["top"][framing].items() if c not in r["in_view"]]
 
 
+def absent_scores_by_class(rows: list[dict], framing: str) -> dict[str, list[float]]:
+    """Per class: its top score on every frame without it in view (one per absent-tool request of it)."""
+    classes = rows[0]["top"][framing] if rows else {}
+    return {c: [r["top"][framing][c] for r in rows if c not in r["in_view"]] for c in classes}
+
+
 def recall_at(rows: list[dict], framing: str, threshold: float) -> dict[str, float | None]:
     """Per class: the fraction of frames with it in view where a detection of it scores >= ``threshold``."""
     out: dict[str, float | None] = {}
@@ -127,6 +135,13 @@ def recall_at(rows: list[dict], framing: str, threshold: float) -> dict[str, flo
         hits = [r["top"][framing][c] >= threshold for r in rows if c in r["in_view"]]
         out[c] = round(sum(hits) / len(hits), 4) if hits else None
     return out
+
+
+def at_class_thresholds(rows: list[dict], framing: str, thresholds: dict[str, float]) -> dict[str, dict]:
+    """Per class at its own threshold: absent-tool requests of it, how many are found (false), its recall."""
+    by_class = absent_scores_by_class(rows, framing)
+    return {c: {"threshold": t, "absent_requests": len(by_class[c]), "false_found": sum(s >= t for s in by_class[c]),
+                "recall": recall_at(rows, framing, t)[c]} for c, t in thresholds.items()}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -158,6 +173,13 @@ def main(argv: list[str] | None = None) -> None:
         if args.choose:
             stats["chosen_threshold"] = no_false_found_threshold(absent)
             levels.append(stats["chosen_threshold"])
+            chosen = per_class_thresholds(absent_scores_by_class(res["rows"], f), list(det.classes),
+                                          stats["chosen_threshold"])
+            stats["chosen_thresholds"] = chosen
+            stats["at_chosen_thresholds"] = at_class_thresholds(res["rows"], f, chosen)
+        if det.info.class_conf:  # the detector's own per-class thresholds (objdet v3)
+            stats["at_detector_thresholds"] = at_class_thresholds(
+                res["rows"], f, {c: det.info.conf_of(c) for c in det.classes})
         stats["at"] = {str(t): {"false_found": sum(s >= t for s in absent), "recall": recall_at(res["rows"], f, t)}
                        for t in sorted(set(levels))}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,8 @@
 # `robot pick --sim --object TOOL` on held-out tool scenes (seed k from scene 100000 + 1000 (k - 1), so the seeds
 # see different scenes), 20 % of the trials on scenes without the tool.  Reports: docs/objects/cell/TOOL-seedK.json,
 # the table: docs/objects/cell/summary.json (python scripts/tools_cell_table.py).
-# Usage: scripts/tools_cell.sh [TRIALS=10] [SEEDS="1 2 3 4"]   (MODELS=folder, OUT=reports folder to change them)
+# Usage: scripts/tools_cell.sh [TRIALS=10] [SEEDS="1 2 3 4"]   (MODELS=folder, OUT=reports folder to change them;
+# TOOLS="hammer wrench" for some tools only, e.g. two runs side by side with their own GRPC_PORT / HTTP_PORT)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TRIALS=${1:-10}
@@ -24,7 +25,8 @@ for _ in $(seq 120); do  # models loaded and warm
       2> /dev/null && break
   sleep 1
 done
-for tool in hammer screwdriver wrench pliers spanner file; do
+TOOLS=${TOOLS:-"hammer screwdriver wrench pliers spanner file"}
+for tool in $TOOLS; do
   for seed in $SEEDS; do
     nice -n 10 "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
         --service "127.0.0.1:$GRPC_PORT" --object "$tool" --trials "$TRIALS" --seed "$seed" --absent 0.2 \

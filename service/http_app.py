@@ -236,7 +236,8 @@ async def objects(pipeline: Pipeline) -> dict:
     info = det.detector if det else None
     return {"detector": det.alias if det else None, "detector_version": det.version if det else None,
             "classes": list(pipeline.object_classes), "rules": list(RULES),
-            "conf_threshold": info.conf if info else None, "object_scale": info.object_scale if info else None}
+            "conf_threshold": info.conf if info else None, "object_scale": info.object_scale if info else None,
+            "conf_thresholds": {c: info.conf_of(c) for c in info.classes} if info else None}
 
 
 @open_routes.get("/", response_class=HTMLResponse, include_in_schema=False)

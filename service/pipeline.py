@@ -305,8 +305,8 @@ class RequestPipeline:
         t0 = time.monotonic()
         assert info.detector is not None
         names = info.output_names
-        boxes = decode_outputs({n: o[None] for n, o in zip(names, outs, strict=True)}, info.detector,
-                               conf=info.detector.conf).mapped(lb)
+        boxes = decode_outputs({n: o[None] for n, o in zip(names, outs, strict=True)},
+                               info.detector).mapped(lb)  # each class at its own threshold
         return _Decoded(boxes, stats, time.monotonic() - t0)
 
     async def detect_object(self, data: bytes, params: Params, obj: ObjectRequest, deadline: float,

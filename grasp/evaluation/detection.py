@@ -9,13 +9,14 @@ Classes without ground truth are left out of the mean (their AP is NaN).
 
 :func:`no_false_found_threshold` is the rule that sets a detector's confidence
 threshold for object requests: the lowest on a grid above every score a
-detection of a requested class got on validation frames without that class.
+detection of a requested class got on validation frames without that class;
+:func:`per_class_thresholds` applies it to each requested class alone.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -33,6 +34,15 @@ def no_false_found_threshold(absent_scores: Sequence[float], step: float = THRES
         raise ValueError(f"step must be positive, got {step}")
     top = max(absent_scores, default=0.0)
     return round((math.floor(top / step + 1e-9) + 1) * step, 6)
+
+
+def per_class_thresholds(absent_scores: Mapping[str, Sequence[float]], classes: Sequence[str], fallback: float,
+                         step: float = THRESHOLD_STEP) -> dict[str, float]:
+    """The no-false-found rule per requested class: for class C the lowest threshold on the grid above every
+    score C got on a request for C when C was absent (``absent_scores[C]``); ``fallback`` (the global
+    threshold) for a class with no such request."""
+    return {c: no_false_found_threshold(absent_scores[c], step) if absent_scores.get(c) else fallback
+            for c in classes}
 
 
 def average_precision(recall: np.ndarray, precision: np.ndarray) -> float:

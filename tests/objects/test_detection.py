@@ -69,3 +69,15 @@ def test_threshold_rule_no_false_found():
     assert not any(s >= t for s in [0.44, 0.5])
     with pytest.raises(ValueError):
         no_false_found_threshold([0.1], step=0)
+
+
+def test_per_class_threshold_rule():
+    from grasp.evaluation.detection import per_class_thresholds
+
+    # absent-tool requests per class: the file is seen on a screwdriver at 0.62, the spanner at most 0.43
+    absent = {"file": [0.1, 0.62, 0.3], "spanner": [0.43, 0.2], "hammer": [0.57], "wrench": []}
+    t = per_class_thresholds(absent, ["file", "spanner", "hammer", "wrench", "pliers"], fallback=0.63)
+    assert t == {"file": 0.63, "spanner": 0.44, "hammer": 0.58, "wrench": 0.63, "pliers": 0.63}  # never absent: global
+    for c, scores in absent.items():  # no absent request of a class is found at its own threshold
+        assert not any(s >= t[c] for s in scores)
+    assert per_class_thresholds({"a": [0.05]}, ["a"], 0.5, step=0.1) == {"a": 0.1}

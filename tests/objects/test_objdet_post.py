@@ -149,3 +149,22 @@ def test_the_detectors_threshold_is_its_default(tmp_path):
     white = np.full((SIZE, SIZE, 3), 255, np.uint8)
     assert det.detect(white).names == ["a"]  # b (0.7) is below the detector's 0.8
     assert det.detect(white, conf=0.5).names == ["a", "b"]
+
+
+def test_per_class_thresholds_come_from_the_metadata(tmp_path):
+    boxes = np.array([[10, 10, 50, 50], [100, 100, 120, 140], [60, 10, 90, 40]], float)
+    scores = np.array([[0.6, 0.1, 0.0], [0.05, 0.7, 0.0], [0.0, 0.0, 0.75]])
+    # global 0.8; a at 0.55 (its 0.6 is kept although below the global), b at 0.72 (its 0.7 is not), c global
+    path = build_grasp_layout_model(tmp_path / "objdet.onnx", boxes, scores, ["a", "b", "c"], SIZE,
+                                    {"conf_threshold": "0.8", "conf_thresholds": '{"a": 0.55, "b": 0.72}'})
+    det = OnnxObjectDetector(path)
+    assert det.info.conf == 0.8 and det.info.class_conf == {"a": 0.55, "b": 0.72}
+    assert [det.info.conf_of(c) for c in "abc"] == [0.55, 0.72, 0.8]
+    white = np.full((SIZE, SIZE, 3), 255, np.uint8)
+    assert det.detect(white).names == ["a"]
+    assert det.detect(white, conf=0.5).names == ["c", "b", "a"]  # an explicit threshold overrides them all
+    meta = {"model_name": "objdet", "classes": '["a", "b"]', "input_size": "64"}
+    assert detector_info(meta, "image", [1, 3, 64, 64], []).class_conf == {}
+    for bad, words in (('{"z": 0.5}', "has not"), ('{"a": 1.5}', r"\[0, 1\]"), ("[0.5]", "JSON object")):
+        with pytest.raises(ValueError, match=words):
+            detector_info({**meta, "conf_thresholds": bad}, "image", [1, 3, 64, 64], [])

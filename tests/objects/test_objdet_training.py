@@ -94,3 +94,20 @@ def test_stamp_rewrites_version_and_threshold_only(tmp_path):
     assert a.graph == b.graph  # same weights
     with pytest.raises(ValueError, match="conf_threshold"):
         stamp(src, tmp_path / "c.onnx", "3", 1.2)
+
+
+def test_stamp_writes_per_class_thresholds(tmp_path):
+    from tests.objects.conftest import build_grasp_layout_model
+
+    src = build_grasp_layout_model(tmp_path / "a.onnx", np.array([[0, 0, 8, 8]], float), np.array([[0.5, 0.1]]),
+                                   ["x", "y"], 32)
+    meta = stamp(src, tmp_path / "b.onnx", "3", 0.63, class_thresholds={"x": 0.44})
+    assert json.loads(meta["conf_thresholds"]) == {"x": 0.44} and meta["conf_threshold"] == "0.63"
+    det = OnnxObjectDetector(tmp_path / "b.onnx")
+    assert det.info.conf_of("x") == 0.44 and det.info.conf_of("y") == 0.63
+    assert onnx.load(str(src)).graph == onnx.load(str(tmp_path / "b.onnx")).graph  # same weights
+    again = stamp(tmp_path / "b.onnx", tmp_path / "c.onnx", "4", 0.5)  # restamped without: none left
+    assert "conf_thresholds" not in again
+    for bad in ({"z": 0.4}, {"x": 2.0}):
+        with pytest.raises(ValueError, match="conf_thresholds"):
+            stamp(src, tmp_path / "d.onnx", "3", 0.63, class_thresholds=bad)

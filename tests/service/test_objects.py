@@ -31,6 +31,7 @@ BOXES = np.array([[8, 8, 72, 72], [70, 70, 120, 120], [10, 80, 40, 110]], np.flo
 SCORES = np.array([[0.05, 0.9, 0.0], [0.1, 0.7, 0.0], [0.8, 0.1, 0.0]], np.float32)
 FRAME = 256
 SCALE = 224 / FRAME  # the whole frame into the grasp network
+ROBOT_CONFIGS = Path(__file__).resolve().parents[2] / "robot" / "configs"
 
 
 def build_detector(path: Path, extra: dict[str, str] | None = None) -> Path:
@@ -251,3 +252,43 @@ def test_detector_threshold_and_physical_framing_from_its_metadata(tmp_path):
         np.testing.assert_allclose(body["objects"][0]["box"], (BOXES[0] - 8) / (SCALE / 2), atol=1e-3)
         hammer = _post(client, object="hammer").json()
         assert hammer["found"] is False and hammer["grasps"] == [] and "no hammer" in hammer["message"]
+
+
+def test_each_requested_class_at_its_own_threshold_and_the_robot_stays_still(tmp_path, caplog):
+    # global 0.75, hammer 0.65, pliers 0.80; a white 640 x 480 frame letterboxed into 128 px (96 px of white,
+    # grey bands) scales every score by 0.862: hammer 0.69 -> found (its own 0.65, although below the global
+    # 0.75), pliers 0.78 -> found false (its own 0.80, although above the global), and the robot asked for the
+    # pliers refuses without moving
+    import cv2
+
+    from robot.cli import EXIT_REFUSED, main
+
+    write_standin_models(tmp_path)
+    build_detector(tmp_path / "objdet.onnx", {"conf_threshold": "0.75", "conf_thresholds": '{"hammer": 0.65, '
+                                              '"pliers": 0.8}'})
+    frame = np.full((480, 640, 3), 255, np.uint8)
+    level = (128 * 96 * 255 + 128 * 32 * 114) / 128**2 / 255
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "0.png"), frame)
+    with running(make_settings(tmp_path)) as run, httpx.Client(base_url=run.url, timeout=30) as client:
+        listed = client.get("/objects").json()
+        assert listed["conf_threshold"] == 0.75
+        assert listed["conf_thresholds"] == {"hammer": 0.65, "pliers": 0.8, "wrench": 0.75}
+
+        def post(name: str) -> dict:
+            return client.post("/grasps", params={"object": name}, content=encode(frame, "PNG"),
+                               headers={"Content-Type": "image/png"}).json()
+
+        hammer = post("hammer")
+        assert hammer["found"] is True and [o["class"] for o in hammer["objects"]] == ["hammer"]
+        score = hammer["objects"][0]["score"]
+        assert score == pytest.approx(0.8 * level, abs=1e-3) and 0.65 <= score < 0.75
+        pliers = post("pliers")
+        assert 0.75 <= 0.9 * level < 0.8
+        assert pliers["found"] is False and pliers["grasps"] == [] and "no pliers" in pliers["message"]
+        code = main(["pick", "--config", str(ROBOT_CONFIGS / "sim_fixed_camera.yaml"), "--service",
+                     run.grpc_target, "--source", str(frames), "--object", "pliers"])  # fmt: skip
+    assert code == EXIT_REFUSED
+    assert "no pliers on the table" in caplog.text and "nothing moved" in caplog.text
+    assert "joint_command" not in caplog.text
