@@ -189,17 +189,11 @@ def _generate(args: argparse.Namespace) -> int:
 
     cfg = GenerateConfig(
         scenes=args.scenes,
-        min_objects=args.min_objects,
-        max_objects=args.max_objects,
-        objects=args.objects,
-        seed=args.seed,
-        physics=args.physics,
-        randomise=not args.no_randomise,
         n_antipodal=args.antipodal,
         n_random=args.random,
-        object_scale=args.object_scale,
         camera_height=args.camera_height,
         tool_fraction=args.tools,
+        **_scene_fields(args),
     )
     try:
         summary = generate(
@@ -216,17 +210,20 @@ def _evaluate_config(args: argparse.Namespace) -> EvaluateConfig:
     """The scenes of ``evaluate`` and ``calibrate`` from their shared options."""
     from sim.evaluate import EvaluateConfig
 
-    return EvaluateConfig(
-        single_scenes=args.single,
-        clutter_scenes=args.clutter,
-        min_objects=args.min_objects,
-        max_objects=args.max_objects,
-        objects=args.objects,
-        seed=args.seed,
-        physics=args.physics,
-        randomise=not args.no_randomise,
-        object_scale=args.object_scale,
-    )
+    return EvaluateConfig(single_scenes=args.single, clutter_scenes=args.clutter, **_scene_fields(args))
+
+
+def _scene_fields(args: argparse.Namespace) -> dict:
+    """The scene-drawing fields that ``GenerateConfig`` and ``EvaluateConfig`` share, from their options."""
+    return {
+        "min_objects": args.min_objects,
+        "max_objects": args.max_objects,
+        "objects": args.objects,
+        "seed": args.seed,
+        "physics": args.physics,
+        "randomise": not args.no_randomise,
+        "object_scale": args.object_scale,
+    }
 
 
 def _evaluate(args: argparse.Namespace) -> int:
