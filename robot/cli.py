@@ -50,7 +50,7 @@ FAILURES: tuple[tuple[type[Exception] | tuple[type[Exception], ...], int, int, s
     (Refused, EXIT_REFUSED, logging.WARNING, "refused: %s; nothing moved"),
     ((PickError, RobotError), EXIT_FAILED, logging.ERROR, "pick failed: %s"),
 )
-FAILURES_CAUGHT = (CalibrationError, InsecureSettings, ServiceUnavailable, RobotUnavailable, Refused, RobotError)
+FAILURES_CAUGHT = tuple(t for types, *_ in FAILURES for t in (types if isinstance(types, tuple) else (types,)))
 
 
 def _floats(text: str, n: int) -> tuple[float, ...]:
@@ -245,9 +245,9 @@ def _with_frame_scale(s: RobotSettings, calib: Calibration) -> RobotSettings:
     (grasp.framing.scale_for); a hand camera's distance changes with the arm, so it keeps the service's default."""
     if s.scale or calib.hand_eye:
         return s
-    scale = scale_for(calib.table_metres_per_pixel())
-    LOG.info("frame scale %.3f network px per camera px (camera %.3f mm per pixel at the table)", scale,
-             calib.table_metres_per_pixel() * 1e3)
+    mpp = calib.table_metres_per_pixel()
+    scale = scale_for(mpp)
+    LOG.info("frame scale %.3f network px per camera px (camera %.3f mm per pixel at the table)", scale, mpp * 1e3)
     return s.model_copy(update={"scale": scale})
 
 
