@@ -114,7 +114,13 @@ class DetectorInfo:
         ``grasp_scale`` (same metres per pixel for both); None (letterbox) without a stated object scale."""
         if grasp_scale is None or self.object_scale is None:
             return None
-        return float(grasp_scale) * self.object_scale / float(grasp_object_scale)
+        return detector_frame_scale(grasp_scale, self.object_scale, grasp_object_scale)
+
+
+def detector_frame_scale(grasp_scale: float, object_scale: float, grasp_object_scale: float) -> float:
+    """Detector px per frame px for a detector trained at ``object_scale`` (detector px per Cornell px), where a
+    grasp model trained at ``grasp_object_scale`` sees the frame at ``grasp_scale``: the same metres per pixel."""
+    return float(grasp_scale) * float(object_scale) / float(grasp_object_scale)
 
 
 def _ultralytics_names(text: str) -> tuple[str, ...]:

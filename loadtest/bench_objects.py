@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> dict:
             t1 = time.perf_counter()
             ranked = grasp.predict(obs.rgb)
             t2 = time.perf_counter()
-            kept = dets_all.scores >= detector.info.conf  # the detector's threshold, as in the service
+            kept = dets_all.scores >= detector.info.thresholds()[dets_all.class_ids]  # each class's, as the service
             dets = ObjectBoxes(
                 *(a[kept] for a in (dets_all.boxes, dets_all.scores, dets_all.class_ids)),
                 classes,

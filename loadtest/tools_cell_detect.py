@@ -33,6 +33,7 @@ from grasp.evaluation.detection import class_ap, no_false_found_threshold, per_c
 from grasp.framing import DEFAULT_SCALE, scale_for
 from grasp.objdet_post import OnnxObjectDetector
 from robot.calibration import load_calibration
+from robot.simulated.tool_frames import tool_boxes
 from robot.simulated.tools import place_tool_scene
 from robot.simulated.world import SimWorld, stdout_to_stderr
 from sim.defaults import VALIDATION_TOOL_SCENE_START
@@ -42,19 +43,6 @@ MAP_CONF = 0.01  # detections kept for mAP and the per-class top scores
 IOU = 0.5
 KEEP_CONF = 0.05  # detections written per frame (class, score, box) for later analysis
 FRAMINGS = ("letterbox", "physical")
-
-
-def _gt(world: SimWorld, placed) -> list[tuple[str, tuple[float, float, float, float]]]:
-    seg = world.segmentation()
-    out = []
-    for o in placed:
-        if o.cls is None:
-            continue
-        ys, xs = np.nonzero(seg == o.body)
-        if not xs.size:  # moved out of view while the rebuilt scene settled
-            continue
-        out.append((o.cls, (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))))
-    return out
 
 
 def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, scale: float | None = None,
@@ -81,7 +69,7 @@ def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, 
                 spec = make_tool_scene(tool_world, scene_seed("heldout", j))
                 world.clear_objects()
                 placed = place_tool_scene(world, spec)
-            truth = _gt(world, placed)
+            truth = tool_boxes(world, placed)
             if not truth:
                 continue
             rgb = world.render()[0]

@@ -45,7 +45,7 @@ EVAL_CONF = 0.01
 class ObjDetTrainConfig:
     """Settings of a detector training run (recorded in the checkpoint)."""
 
-    data: str = "runs/objdet/data"
+    data: str = "runs/objdet/data"  # dataset roots, comma-separated: every root's train and heldout splits are used
     out: str = "runs/objdet"
     epochs: int = 12
     batch_size: int = 16
@@ -71,6 +71,24 @@ def load_split(root: Path, limit: int = 0) -> tuple[np.ndarray, list[np.ndarray]
         boxes.append(s.boxes.astype(np.float32))
         labels.append(np.array([classes.index(c) for c in s.classes], dtype=np.int64))
     return np.stack(images), boxes, labels, classes
+
+
+def load_splits(
+    roots: list[Path], split: str, limit: int = 0
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], list[str]]:
+    """:func:`load_split` of ``split`` under every root, concatenated (``limit`` per root); the class lists
+    must agree."""
+    parts = [load_split(r / split, limit) for r in roots]
+    classes = parts[0][3]
+    for r, part in zip(roots, parts, strict=True):
+        if part[3] != classes:
+            raise ValueError(f"{r / split} has classes {part[3]}, {roots[0] / split} has {classes}")
+    return (
+        np.concatenate([p[0] for p in parts]),
+        [b for p in parts for b in p[1]],
+        [c for p in parts for c in p[2]],
+        classes,
+    )
 
 
 def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -178,17 +196,25 @@ def evaluate_map(model: ObjDet, images: np.ndarray, boxes: list, labels: list, b
     return mean_average_precision(preds, gts, model.config.num_classes, iou_threshold=0.5)
 
 
+def _mean_of_known(values: list[float]) -> float:
+    """The mean of the values that are not NaN (a class without ground truth in a set), NaN if none is."""
+    known = [v for v in values if not math.isnan(v)]
+    return float(np.mean(known)) if known else float("nan")
+
+
 def train_objdet(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
-    """Train on ``cfg.data/train``, evaluate mAP@0.5 on ``cfg.data/heldout`` each epoch; returns the summary."""
+    """Train on every ``cfg.data`` root's ``train``, evaluate mAP@0.5 on their ``heldout`` each epoch (pooled;
+    per root as ``map50_by_data``); returns the summary."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
-    data, out = Path(cfg.data), Path(cfg.out)
+    roots, out = [Path(r) for r in cfg.data.split(",") if r], Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    images, boxes, labels, classes = load_split(data / "train", cfg.max_train)
-    ev_images, ev_boxes, ev_labels, ev_classes = load_split(data / "heldout", cfg.max_eval)
-    if ev_classes != classes:
-        raise ValueError(f"held-out classes {ev_classes} differ from training classes {classes}")
+    images, boxes, labels, classes = load_splits(roots, "train", cfg.max_train)
+    ev_sets = {str(r): load_split(r / "heldout", cfg.max_eval) for r in roots}
+    for r, (*_, ev_classes) in ev_sets.items():
+        if ev_classes != classes:
+            raise ValueError(f"held-out classes {ev_classes} of {r} differ from training classes {classes}")
     size = images.shape[1]
     mcfg = ObjDetConfig(classes=tuple(classes), input_size=size)
     model = ObjDet(mcfg)
@@ -240,14 +266,19 @@ def train_objdet(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
             for key, v in parts.items():
                 sums[key] = sums.get(key, 0.0) + v
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
-        ev = evaluate_map(model, ev_images, ev_boxes, ev_labels)
+        evs = {r: evaluate_map(model, *ev_set[:3]) for r, ev_set in ev_sets.items()}
+        ev = {
+            "map": _mean_of_known([e["map"] for e in evs.values()]),
+            "ap": [_mean_of_known(aps) for aps in zip(*(e["ap"] for e in evs.values()), strict=True)],
+        }
         rec = {
             "epoch": epoch + 1,
             "seconds": round(time.time() - t0, 1),
             "steps": step,
             **{f"loss_{key}": v / max(done, 1) for key, v in sums.items()},
-            "map50": ev["map"],
+            "map50": ev["map"],  # the mean over the data roots
             "ap50": dict(zip(classes, ev["ap"], strict=True)),
+            "map50_by_data": {r: e["map"] for r, e in evs.items()},
         }
         history.append(rec)
         with (out / "train.jsonl").open("a") as log:
@@ -266,7 +297,7 @@ def train_objdet(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
         "history": history,
         "classes": classes,
         "train_scenes": len(images),
-        "heldout_scenes": len(ev_images),
+        "heldout_scenes": sum(len(e[0]) for e in ev_sets.values()),
     }
 
 

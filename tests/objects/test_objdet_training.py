@@ -99,8 +99,9 @@ def test_stamp_rewrites_version_and_threshold_only(tmp_path):
 def test_stamp_writes_per_class_thresholds(tmp_path):
     from tests.objects.conftest import build_grasp_layout_model
 
-    src = build_grasp_layout_model(tmp_path / "a.onnx", np.array([[0, 0, 8, 8]], float), np.array([[0.5, 0.1]]),
-                                   ["x", "y"], 32)
+    src = build_grasp_layout_model(
+        tmp_path / "a.onnx", np.array([[0, 0, 8, 8]], float), np.array([[0.5, 0.1]]), ["x", "y"], 32
+    )
     meta = stamp(src, tmp_path / "b.onnx", "3", 0.63, class_thresholds={"x": 0.44})
     assert json.loads(meta["conf_thresholds"]) == {"x": 0.44} and meta["conf_threshold"] == "0.63"
     det = OnnxObjectDetector(tmp_path / "b.onnx")
@@ -111,3 +112,16 @@ def test_stamp_writes_per_class_thresholds(tmp_path):
     for bad in ({"z": 0.4}, {"x": 2.0}):
         with pytest.raises(ValueError, match="conf_thresholds"):
             stamp(src, tmp_path / "d.onnx", "3", 0.63, class_thresholds=bad)
+
+
+def test_training_reads_several_datasets(tiny_data, tmp_path_factory, tmp_path):
+    other = tmp_path_factory.mktemp("toolscenes-b")
+    cfg = ToolSceneConfig(tools=(1, 1), distractors=(0, 0))
+    write_dataset(other, "train", 2, cfg, start=10, progress=False)
+    write_dataset(other, "heldout", 1, cfg, start=10, progress=False)
+    data = f"{tiny_data},{other}"
+    summary = train_objdet(ObjDetTrainConfig(data=data, out=str(tmp_path), epochs=1, batch_size=2), progress=False)
+    assert summary["train_scenes"] == 6 and summary["heldout_scenes"] == 3
+    rec = summary["history"][0]
+    assert set(rec["map50_by_data"]) == {str(tiny_data), str(other)}
+    assert rec["map50"] == pytest.approx(np.mean(list(rec["map50_by_data"].values())))
