@@ -26,6 +26,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -42,14 +43,65 @@ from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 MAP_CONF = 0.01  # detections kept for mAP and the per-class top scores
 IOU = 0.5
 KEEP_CONF = 0.05  # detections written per frame (class, score, box) for later analysis
+SHEET_MAX, SHEET_COLUMNS, SHEET_SCALE = 12, 4, 0.5  # --sheet: frames, per row, size (of 640x480)
+TRUTH_BGR, FOUND_BGR, SHEET_FONT = (60, 200, 60), (40, 40, 230), 1.0
 FRAMINGS = ("letterbox", "physical")
 
 
-def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, scale: float | None = None,
-            object_scale: float | None = None, progress: bool = True, detections: bool = False) -> dict:
+def _tile(rgb: np.ndarray, truth: list, found, info) -> np.ndarray:
+    """A frame with its tools' boxes (green) and the detections kept at the detector's thresholds (red)."""
+    img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    for _, b in truth:
+        cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), TRUTH_BGR, 2)
+    keep = found.scores >= info.thresholds()[found.class_ids]
+    for b, sc, k in zip(found.boxes[keep], found.scores[keep], found.class_ids[keep], strict=True):
+        cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), FOUND_BGR, 2)
+        cv2.putText(
+            img,
+            f"{info.classes[int(k)]} {sc:.2f}",
+            (int(b[0]), max(int(b[1]) - 4, 12)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            SHEET_FONT,
+            FOUND_BGR,
+            2,
+            cv2.LINE_AA,
+        )
+    cv2.putText(
+        img,
+        ", ".join(sorted({c for c, _ in truth})),
+        (8, img.shape[0] - 10),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        SHEET_FONT,
+        TRUTH_BGR,
+        2,
+        cv2.LINE_AA,
+    )
+    img = cv2.resize(img, None, fx=SHEET_SCALE, fy=SHEET_SCALE, interpolation=cv2.INTER_AREA)
+    return cv2.copyMakeBorder(img, 2, 2, 2, 2, cv2.BORDER_CONSTANT, value=(255, 255, 255))
+
+
+def write_sheet(tiles: list[np.ndarray], path: Path) -> None:
+    """Tiles in rows of :data:`SHEET_COLUMNS` as one image."""
+    rows = [tiles[k : k + SHEET_COLUMNS] for k in range(0, len(tiles), SHEET_COLUMNS)]
+    rows[-1] += [np.zeros_like(tiles[0])] * (SHEET_COLUMNS - len(rows[-1]))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.vconcat([cv2.hconcat(r) for r in rows]))
+
+
+def measure(
+    detector: OnnxObjectDetector,
+    config: str,
+    start: int,
+    scenes: int,
+    scale: float | None = None,
+    object_scale: float | None = None,
+    progress: bool = True,
+    detections: bool = False,
+    sheet: Path | None = None,
+) -> dict:
     """Per framing: mAP@0.5 and AP per class on the cell's frames, and per scene the top score of every class
     (``object_scale``: the detector's training scale where its metadata states none; ``detections``: also each
-    frame's detections and ground truth)."""
+    frame's detections and ground truth; ``sheet``: a PNG of the first frames, physical framing)."""
     calib = load_calibration(config)
     classes = list(detector.classes)
     grasp_scale = scale if scale is not None else scale_for(calib.table_metres_per_pixel())
@@ -62,7 +114,7 @@ def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, 
     with stdout_to_stderr():
         tool_world = ToolWorld()
     preds: dict[str, list] = {f: [] for f in FRAMINGS}
-    gts, rows = [], []
+    gts, rows, tiles = [], [], []
     try:
         for j in tqdm(range(start, start + scenes), desc="cell frames", disable=not progress):
             with stdout_to_stderr():
@@ -73,35 +125,52 @@ def measure(detector: OnnxObjectDetector, config: str, start: int, scenes: int, 
             if not truth:
                 continue
             rgb = world.render()[0]
-            gts.append((np.array([b for _, b in truth], float).reshape(-1, 4),
-                        np.array([classes.index(c) for c, _ in truth], int)))
+            gts.append(
+                (
+                    np.array([b for _, b in truth], float).reshape(-1, 4),
+                    np.array([classes.index(c) for c, _ in truth], int),
+                )
+            )
             row: dict = {"scene": j, "in_view": sorted({c for c, _ in truth}), "top": {}}
             for f in FRAMINGS:
                 d = detector.detect(rgb, conf=MAP_CONF, scale=scales[f])
                 preds[f].append((d.boxes, d.scores, d.class_ids))
-                row["top"][f] = {c: round(float(d.scores[d.class_ids == k].max(initial=0.0)), 4)
-                                 for k, c in enumerate(classes)}
+                if sheet is not None and f == "physical" and len(tiles) < SHEET_MAX:
+                    tiles.append(_tile(rgb, truth, d, info))
+                row["top"][f] = {
+                    c: round(float(d.scores[d.class_ids == k].max(initial=0.0)), 4) for k, c in enumerate(classes)
+                }
                 if detections:
                     keep = d.scores >= KEEP_CONF
                     row.setdefault("detections", {})[f] = [
                         [classes[int(k)], round(float(sc), 4), *(round(float(v), 1) for v in b)]
-                        for b, sc, k in zip(d.boxes[keep], d.scores[keep], d.class_ids[keep], strict=True)]
+                        for b, sc, k in zip(d.boxes[keep], d.scores[keep], d.class_ids[keep], strict=True)
+                    ]
             if detections:
                 row["truth"] = [[c, *b] for c, b in truth]
             rows.append(row)
     finally:
         tool_world.close()
         world.close()
-    out: dict = {"scenes": f"sim.tool_scenes heldout {start}-{start + scenes - 1} in the cell ({config})",
-                 "frames": len(rows), "grasp_scale": round(grasp_scale, 4),
-                 "detector_scale": {f: (round(s, 4) if s else None) for f, s in scales.items()},
-                 "detector": str(detector.path), "detector_version": detector.metadata.get("model_version"),
-                 "framings": {}, "rows": rows}
+    if sheet is not None and tiles:
+        write_sheet(tiles, sheet)
+    out: dict = {
+        "scenes": f"sim.tool_scenes heldout {start}-{start + scenes - 1} in the cell ({config})",
+        "frames": len(rows),
+        "grasp_scale": round(grasp_scale, 4),
+        "detector_scale": {f: (round(s, 4) if s else None) for f, s in scales.items()},
+        "detector": str(detector.path),
+        "detector_version": detector.metadata.get("model_version"),
+        "framings": {},
+        "rows": rows,
+    }
     for f in FRAMINGS:
         ap = {c: class_ap(preds[f], gts, k, IOU) for k, c in enumerate(classes)}
         valid = [v for v in ap.values() if not math.isnan(v)]
-        out["framings"][f] = {"map50": round(float(np.mean(valid)), 4) if valid else None,
-                              "ap50": {c: (None if math.isnan(v) else round(v, 4)) for c, v in ap.items()}}
+        out["framings"][f] = {
+            "map50": round(float(np.mean(valid)), 4) if valid else None,
+            "ap50": {c: (None if math.isnan(v) else round(v, 4)) for c, v in ap.items()},
+        }
     return out
 
 
@@ -128,8 +197,15 @@ def recall_at(rows: list[dict], framing: str, threshold: float) -> dict[str, flo
 def at_class_thresholds(rows: list[dict], framing: str, thresholds: dict[str, float]) -> dict[str, dict]:
     """Per class at its own threshold: absent-tool requests of it, how many are found (false), its recall."""
     by_class = absent_scores_by_class(rows, framing)
-    return {c: {"threshold": t, "absent_requests": len(by_class[c]), "false_found": sum(s >= t for s in by_class[c]),
-                "recall": recall_at(rows, framing, t)[c]} for c, t in thresholds.items()}
+    return {
+        c: {
+            "threshold": t,
+            "absent_requests": len(by_class[c]),
+            "false_found": sum(s >= t for s in by_class[c]),
+            "recall": recall_at(rows, framing, t)[c],
+        }
+        for c, t in thresholds.items()
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -139,17 +215,30 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--start", type=int, default=VALIDATION_TOOL_SCENE_START)
     ap.add_argument("--scenes", type=int, default=150)
     ap.add_argument("--scale", type=float, help="grasp-net frame scale (default: from the calibration)")
-    ap.add_argument("--object-scale", type=float,
-                    help="the detector's training scale (net px per Cornell px) where its metadata has none")
+    ap.add_argument(
+        "--object-scale",
+        type=float,
+        help="the detector's training scale (net px per Cornell px) where its metadata has none",
+    )
     ap.add_argument("--choose", action="store_true", help="choose the threshold (validation scenes only)")
     ap.add_argument("--thresholds", default="0.25,0.3", help="also report recall / false found at these")
     ap.add_argument("--detections", action="store_true", help="also write each frame's detections and truth")
+    ap.add_argument("--sheet", type=Path, help="also write a PNG of the first frames with truth and detections")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     det = OnnxObjectDetector(args.detector)
-    res = measure(det, args.config, args.start, args.scenes, args.scale, args.object_scale, not args.quiet,
-                  args.detections)
+    res = measure(
+        det,
+        args.config,
+        args.start,
+        args.scenes,
+        args.scale,
+        args.object_scale,
+        not args.quiet,
+        args.detections,
+        args.sheet,
+    )
     for f in FRAMINGS:
         absent = absent_scores(res["rows"], f)
         stats = res["framings"][f]
@@ -161,15 +250,19 @@ def main(argv: list[str] | None = None) -> None:
         if args.choose:
             stats["chosen_threshold"] = no_false_found_threshold(absent)
             levels.append(stats["chosen_threshold"])
-            chosen = per_class_thresholds(absent_scores_by_class(res["rows"], f), list(det.classes),
-                                          stats["chosen_threshold"])
+            chosen = per_class_thresholds(
+                absent_scores_by_class(res["rows"], f), list(det.classes), stats["chosen_threshold"]
+            )
             stats["chosen_thresholds"] = chosen
             stats["at_chosen_thresholds"] = at_class_thresholds(res["rows"], f, chosen)
         if det.info.class_conf:  # the detector's own per-class thresholds (objdet v3)
             stats["at_detector_thresholds"] = at_class_thresholds(
-                res["rows"], f, {c: det.info.conf_of(c) for c in det.classes})
-        stats["at"] = {str(t): {"false_found": sum(s >= t for s in absent), "recall": recall_at(res["rows"], f, t)}
-                       for t in sorted(set(levels))}
+                res["rows"], f, {c: det.info.conf_of(c) for c in det.classes}
+            )
+        stats["at"] = {
+            str(t): {"false_found": sum(s >= t for s in absent), "recall": recall_at(res["rows"], f, t)}
+            for t in sorted(set(levels))
+        }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=1) + "\n")
     print(json.dumps({k: v for k, v in res.items() if k != "rows"}, indent=1))

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# objdet v4 (docs/OBJECTS.md, "objdet v4: retrained at the cell's scale"): the detector trained from scratch on the
+# top-down tool scenes and on the same kind of scenes rebuilt on the robot cell's table, rendered by its camera and
+# framed as the service frames the detector's input (robot.simulated.tool_frames), then v3's per-class
+# no-false-found thresholds chosen on the validation tool scenes (50000-50199), and the held-out cell-frame figures.
+# The checkpoint is kept in models/checkpoints/objdet.pt (state dict + configs + history) to fine-tune from.
+# Usage: scripts/objdet_v4.sh [TIME_LIMIT_S=3000] [THREADS=2]   (about 35 min of data on 2 cores, then training)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python}
+LIMIT=${1:-3000}
+THREADS=${2:-2}
+RUN=runs/objdet4
+mkdir -p "$RUN"
+# 1. data: 1200 + 200 top-down scenes, 4000 + 200 cell frames (train seeds 0-3999, held-out 0-199: the mAP set,
+#    disjoint from the validation 50000+ and the figures' 100000+), two processes side by side; resumable
+nice -n 5 "$PY" -m sim.tool_scenes "$RUN/top" --split train --scenes 1200 > "$RUN/gen-top-train.log" 2>&1 &&
+  nice -n 5 "$PY" -m sim.tool_scenes "$RUN/top" --split heldout --scenes 200 > "$RUN/gen-top-heldout.log" 2>&1 &&
+  nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split train --scenes 2000 --start 2000 \
+      > "$RUN/gen-cell-b.log" 2>&1 &
+nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split train --scenes 2000 > "$RUN/gen-cell-a.log" 2>&1
+nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split heldout --scenes 200 > "$RUN/gen-cell-h.log" 2>&1
+wait
+# 2. train from scratch, seed 0; the cosine schedule follows the wall-clock budget
+"$PY" -m grasp.training.objdet --data "$RUN/top,$RUN/cell" --out "$RUN/train" --epochs 40 --time-limit-s "$LIMIT" \
+    --threads "$THREADS" > "$RUN/train.log" 2>&1
+mkdir -p models/checkpoints && cp "$RUN/train/best.pt" models/checkpoints/objdet.pt
+"$PY" -m export.objdet models/checkpoints/objdet.pt "$RUN/objdet.onnx" --version 4-raw > /dev/null
+# 3. per-class thresholds on the validation scenes' cell frames (the rule of objdet v3), stamped as version 4
+nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50000 --scenes 200 --choose \
+    --quiet --out docs/objects/detector-cell-validation.json > /dev/null
+read -r CONF CONFS < <("$PY" -c "import json; f = json.load(open('docs/objects/detector-cell-validation.json'))\
+['framings']['physical']; print(f['chosen_threshold'], json.dumps(f['chosen_thresholds'], separators=(',', ':')))")
+"$PY" -m export.objdet --stamp "$RUN/objdet.onnx" models/objdet.onnx --version 4 --conf-threshold "$CONF" \
+    --conf-thresholds "$CONFS" > /dev/null
+# 4. the held-out scenes' cell frames (the figures)
+nice -n 10 "$PY" loadtest/tools_cell_detect.py --start 100000 --scenes 200 --quiet \
+    --out docs/objects/detector-cell-heldout.json > /dev/null
+echo "conf_threshold $CONF conf_thresholds $CONFS"
