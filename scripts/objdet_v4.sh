@@ -2,13 +2,13 @@
 # objdet v4 (docs/OBJECTS.md, "objdet v4: retrained at the cell's scale"): the detector trained from scratch on the
 # top-down tool scenes and on the same kind of scenes rebuilt on the robot cell's table, rendered by its camera and
 # framed as the service frames the detector's input (robot.simulated.tool_frames), then v3's per-class
-# no-false-found thresholds chosen on the validation tool scenes (50000-50199), and the held-out cell-frame figures.
+# no-false-found thresholds chosen on the validation tool scenes (50000-50599), and the held-out cell-frame figures.
 # The checkpoint is kept in models/checkpoints/objdet.pt (state dict + configs + history) to fine-tune from.
-# Usage: scripts/objdet_v4.sh [TIME_LIMIT_S=3000] [THREADS=2]   (about 35 min of data on 2 cores, then training)
+# Usage: scripts/objdet_v4.sh [TIME_LIMIT_S=3600] [THREADS=2]   (about 35 min of data on 2 cores, then training)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python}
-LIMIT=${1:-3000}
+LIMIT=${1:-3600}
 THREADS=${2:-2}
 RUN=runs/objdet4
 mkdir -p "$RUN"
@@ -26,14 +26,16 @@ wait
     --threads "$THREADS" > "$RUN/train.log" 2>&1
 mkdir -p models/checkpoints && cp "$RUN/train/best.pt" models/checkpoints/objdet.pt
 "$PY" -m export.objdet models/checkpoints/objdet.pt "$RUN/objdet.onnx" --version 4-raw > /dev/null
-# 3. per-class thresholds on the validation scenes' cell frames (the rule of objdet v3), stamped as version 4
-nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50000 --scenes 200 --choose \
-    --quiet --out docs/objects/detector-cell-validation.json > /dev/null
-read -r CONF CONFS < <("$PY" -c "import json; f = json.load(open('docs/objects/detector-cell-validation.json'))\
+# 3. per-class thresholds on 600 validation scenes' cell frames (the rule of objdet v3, on 3x its validation
+#    requests: a threshold above the top of n absent scores is passed by a new one with odds about 1 / (n + 1)),
+#    stamped as version 4
+nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50000 --scenes 600 --choose \
+    --quiet --out docs/objects/detector-v4-cell-validation.json > /dev/null
+read -r CONF CONFS < <("$PY" -c "import json; f = json.load(open('docs/objects/detector-v4-cell-validation.json'))\
 ['framings']['physical']; print(f['chosen_threshold'], json.dumps(f['chosen_thresholds'], separators=(',', ':')))")
 "$PY" -m export.objdet --stamp "$RUN/objdet.onnx" models/objdet.onnx --version 4 --conf-threshold "$CONF" \
     --conf-thresholds "$CONFS" > /dev/null
 # 4. the held-out scenes' cell frames (the figures)
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --start 100000 --scenes 200 --quiet \
-    --out docs/objects/detector-cell-heldout.json > /dev/null
+    --out docs/objects/detector-v4-cell-heldout.json > /dev/null
 echo "conf_threshold $CONF conf_thresholds $CONFS"
