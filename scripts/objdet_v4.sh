@@ -37,5 +37,5 @@ read -r CONF CONFS < <("$PY" -c "import json; f = json.load(open('docs/objects/d
     --conf-thresholds "$CONFS" > /dev/null
 # 4. the held-out scenes' cell frames (the figures)
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --start 100000 --scenes 200 --quiet \
-    --out docs/objects/detector-v4-cell-heldout.json > /dev/null
+    --out docs/objects/detector-v4-cell-heldout.json --sheet docs/objects/detector-v4-cell-heldout.png > /dev/null
 echo "conf_threshold $CONF conf_thresholds $CONFS"

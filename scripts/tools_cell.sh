@@ -5,7 +5,9 @@
 # see different scenes), 20 % of the trials on scenes without the tool.  Reports: docs/objects/cell/TOOL-seedK.json,
 # the table: docs/objects/cell/summary.json (python scripts/tools_cell_table.py).
 # Usage: scripts/tools_cell.sh [TRIALS=10] [SEEDS="1 2 3 4"]   (MODELS=folder, OUT=reports folder to change them;
-# TOOLS="hammer wrench" for some tools only, e.g. two runs side by side with their own GRPC_PORT / HTTP_PORT)
+# TOOLS="hammer wrench" for some tools only, e.g. two runs side by side with their own GRPC_PORT / HTTP_PORT;
+# RULE=nearest_centroid for the service's other grasp rule on the object; SCENE_BASE=50000 for the validation
+# scenes, where a rule or setting is chosen: the figures keep the held-out 100000)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TRIALS=${1:-10}
@@ -15,6 +17,8 @@ GRPC_PORT=${GRPC_PORT:-50233}
 HTTP_PORT=${HTTP_PORT:-18233}
 OUT=${OUT:-docs/objects/cell}
 MODELS=${MODELS:-models}
+RULE=${RULE:-highest_score}
+SCENE_BASE=${SCENE_BASE:-100000}
 mkdir -p "$OUT" runs/tools-cell
 GRASP_SESSIONS=1 nice -n 10 "$PY" -m service --models "$MODELS" --grpc-port "$GRPC_PORT" --http-port "$HTTP_PORT" \
     --host 127.0.0.1 > "runs/tools-cell/service-$GRPC_PORT.log" 2>&1 &
@@ -30,7 +34,7 @@ for tool in $TOOLS; do
   for seed in $SEEDS; do
     nice -n 10 "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
         --service "127.0.0.1:$GRPC_PORT" --object "$tool" --trials "$TRIALS" --seed "$seed" --absent 0.2 \
-        --scene-start $((100000 + 1000 * (seed - 1))) --report "$OUT/$tool-seed$seed.json" \
+        --scene-start $((SCENE_BASE + 1000 * (seed - 1))) --rule "$RULE" --report "$OUT/$tool-seed$seed.json" \
         > /dev/null 2> "runs/tools-cell/$(basename "$OUT")-$tool-seed$seed.log"
     echo "$tool seed $seed: $(date -u +%T)"
   done

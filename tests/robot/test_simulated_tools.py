@@ -121,8 +121,9 @@ def test_fetch_the_hammer_with_the_real_service(service_target, tmp_path):  # no
 def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
     service_target, sim_calib, tmp_path, caplog  # noqa: F811
 ):
-    # validation scene 50040 shows a screwdriver and no file; the shipped detector calls part of it a file at
-    # ~0.49: found at the old 0.25, below the threshold chosen on the validation scenes -> refused, nothing moves
+    # validation scene 50141 shows a file and no screwdriver; the shipped detector (v4) calls it a screwdriver at
+    # ~0.59: found at the old 0.25, below the screwdriver's threshold chosen on the validation scenes (0.74) ->
+    # refused, nothing moves
     import cv2
 
     from grasp.framing import DEFAULT_SCALE, scale_for
@@ -133,21 +134,21 @@ def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
 
     world, tools = SimWorld(sim_calib), ToolWorld()
     try:
-        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_040)))
+        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_141)))
         rgb = world.render()[0]
     finally:
         tools.close()
         world.close()
-    assert "file" not in {o.cls for o in placed}
+    assert {o.cls for o in placed} & {"file", "screwdriver"} == {"file"}
     det = OnnxObjectDetector(MODELS / "objdet.onnx")
     scale = det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE)
     assert scale is not None  # the shipped detector states its object scale
-    assert "file" in det.detect(rgb, conf=0.25, scale=scale).names  # a false "file" above the old threshold
-    assert "file" not in det.detect(rgb, scale=scale).names  # ... but below the detector's own
+    assert "screwdriver" in det.detect(rgb, conf=0.25, scale=scale).names  # a false one above the old threshold
+    assert "screwdriver" not in det.detect(rgb, scale=scale).names  # ... but below the detector's own
     (tmp_path / "frames").mkdir()
     cv2.imwrite(str(tmp_path / "frames" / "0.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     code = main(["pick", "--config", SIM_YAML, "--service", service_target, "--source", str(tmp_path / "frames"),
-                 "--object", "file"])  # fmt: skip
+                 "--object", "screwdriver"])  # fmt: skip
     assert code == EXIT_REFUSED
-    assert "no file on the table" in caplog.text and "nothing moved" in caplog.text
+    assert "no screwdriver on the table" in caplog.text and "nothing moved" in caplog.text
     assert "joint_command" not in caplog.text
