@@ -39,7 +39,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from reports import report_path
+from reports import report_path, write_sheet
 from tqdm import tqdm
 
 from grasp.evaluation.detection import mean_average_precision
@@ -247,9 +247,7 @@ def run(args: argparse.Namespace) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({**summary, "requests": [asdict(r) for r in requests]}, indent=1))
     if tiles:
-        rows = [tiles[k : k + SHEET_COLUMNS] for k in range(0, len(tiles), SHEET_COLUMNS)]
-        rows[-1] += [np.zeros_like(tiles[0])] * (SHEET_COLUMNS - len(rows[-1]))
-        cv2.imwrite(str(out / "sheet.png"), np.concatenate([np.concatenate(r, 1) for r in rows], 0))
+        write_sheet(tiles, out / "sheet.png", SHEET_COLUMNS)
     return summary
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from reports import write_sheet
 from tqdm import tqdm
 
 from grasp.evaluation.detection import class_ap, no_false_found_threshold, per_class_thresholds
@@ -78,14 +79,6 @@ def _tile(rgb: np.ndarray, truth: list, found, info) -> np.ndarray:
     )
     img = cv2.resize(img, None, fx=SHEET_SCALE, fy=SHEET_SCALE, interpolation=cv2.INTER_AREA)
     return cv2.copyMakeBorder(img, 2, 2, 2, 2, cv2.BORDER_CONSTANT, value=(255, 255, 255))
-
-
-def write_sheet(tiles: list[np.ndarray], path: Path) -> None:
-    """Tiles in rows of :data:`SHEET_COLUMNS` as one image."""
-    rows = [tiles[k : k + SHEET_COLUMNS] for k in range(0, len(tiles), SHEET_COLUMNS)]
-    rows[-1] += [np.zeros_like(tiles[0])] * (SHEET_COLUMNS - len(rows[-1]))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.vconcat([cv2.hconcat(r) for r in rows]))
 
 
 def measure(
@@ -153,7 +146,7 @@ def measure(
         tool_world.close()
         world.close()
     if sheet is not None and tiles:
-        write_sheet(tiles, sheet)
+        write_sheet(tiles, sheet, SHEET_COLUMNS)
     out: dict = {
         "scenes": f"sim.tool_scenes heldout {start}-{start + scenes - 1} in the cell ({config})",
         "frames": len(rows),
