@@ -15,7 +15,8 @@ Contract (read by ``grasp.objdet_post``, the service and the sim benchmark):
 ``python -m export.objdet runs/objdet/best.pt models/objdet.onnx --conf-threshold 0.4``;
 ``python -m export.objdet --stamp models/objdet.onnx models/objdet.onnx --version 2 --conf-threshold 0.4``
 rewrites the metadata of an exported file (same graph and weights) with a new version and threshold;
-``--conf-thresholds '{"hammer": 0.57, ...}'`` adds per-class thresholds (``conf_thresholds``).
+``--conf-thresholds '{"hammer": 0.57, ...}'`` adds per-class thresholds (``conf_thresholds``), ``--nms agnostic``
+class-agnostic NMS (``nms``; both chosen together on validation scenes).
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ from grasp.objdet_post import (
     CLASS_CONF_KEY,
     CONF_KEY,
     DEFAULT_CONF,
+    NMS_CLASS,
+    NMS_KEY,
+    NMS_MODES,
     OBJDET_MODEL_NAME,
     OBJECT_SCALE_KEY,
     parse_class_conf,
@@ -98,18 +102,21 @@ def export_objdet(
 
 
 def stamp(src: str | Path, out: str | Path, version: str, conf_threshold: float,
-          object_scale: float = TRAINING_OBJECT_SCALE, class_thresholds: dict[str, float] | None = None
-          ) -> dict[str, str]:
-    """Rewrite an exported detector's metadata (``model_version``, ``conf_threshold``, ``object_scale`` and,
-    given ``class_thresholds``, ``conf_thresholds``, else none; the graph and weights unchanged) into ``out``;
-    returns the new metadata."""
+          object_scale: float = TRAINING_OBJECT_SCALE, class_thresholds: dict[str, float] | None = None,
+          nms_mode: str = NMS_CLASS) -> dict[str, str]:
+    """Rewrite an exported detector's metadata (``model_version``, ``conf_threshold``, ``object_scale``, ``nms``
+    and, given ``class_thresholds``, ``conf_thresholds``, else none; the graph and weights unchanged) into
+    ``out``; returns the new metadata."""
     if not 0.0 <= conf_threshold <= 1.0:
         raise ValueError(f"conf_threshold must be in [0, 1], got {conf_threshold}")
+    if nms_mode not in NMS_MODES:
+        raise ValueError(f"nms must be one of {NMS_MODES}, got {nms_mode!r}")
     proto = onnx.load(str(src))
     meta = {p.key: p.value for p in proto.metadata_props}
     if meta.get("model_name") != OBJDET_MODEL_NAME:
         raise ValueError(f"{src} is not an objdet export (model_name {meta.get('model_name')!r})")
-    meta.update({"model_version": version, OBJECT_SCALE_KEY: str(object_scale), CONF_KEY: str(conf_threshold)})
+    meta.update({"model_version": version, OBJECT_SCALE_KEY: str(object_scale), CONF_KEY: str(conf_threshold),
+                 NMS_KEY: nms_mode})
     meta.pop(CLASS_CONF_KEY, None)
     if class_thresholds:
         checked = parse_class_conf(class_thresholds, tuple(json.loads(meta["classes"])))
@@ -143,11 +150,13 @@ def main(argv: list[str] | None = None) -> None:
                     help="the detector's confidence threshold (chosen on validation scenes)")
     ap.add_argument("--conf-thresholds", type=json.loads, default=None,
                     help='with --stamp: per-class thresholds, JSON {"class": threshold} (conf_thresholds metadata)')
+    ap.add_argument("--nms", choices=NMS_MODES, default=NMS_CLASS,
+                    help="with --stamp: class-aware NMS, or agnostic (one box per object, chosen with the thresholds)")
     ap.add_argument("--stamp", action="store_true", help="rewrite an exported file's metadata only")
     args = ap.parse_args(argv)
     if args.stamp:
         print(json.dumps(stamp(args.checkpoint, args.out, args.version, args.conf_threshold,
-                                class_thresholds=args.conf_thresholds), indent=1))
+                                class_thresholds=args.conf_thresholds, nms_mode=args.nms), indent=1))
         return
     report = export_objdet(args.checkpoint, args.out, args.version, conf_threshold=args.conf_threshold)
     print(json.dumps(report.to_dict(), indent=1))

@@ -25,7 +25,11 @@ frame pixels.  ``conf_threshold`` in the metadata is the detector's confidence
 threshold (chosen on validation scenes; :data:`DEFAULT_CONF` without one);
 ``conf_thresholds`` (JSON ``{class: threshold}``, optional) overrides it per
 class: a detection labelled C is kept iff its score >= C's threshold
-(:meth:`DetectorInfo.conf_of`), so a request for C is "found" at C's.  No
+(:meth:`DetectorInfo.conf_of`), so a request for C is "found" at C's.  ``nms``
+(``class``, the default: boxes of different classes never suppress each other;
+``agnostic``: one box per object, its best class -- candidates suppress
+each other whatever their class, then each survivor is kept at its class's
+threshold) is chosen with the thresholds.  No
 torch; :class:`OnnxObjectDetector` imports onnxruntime when constructed.
 """
 
@@ -49,6 +53,8 @@ ULTRALYTICS_INPUT_SCALE = 1.0 / 255.0
 DEFAULT_CONF = 0.25  # detectors whose metadata has no conf_threshold
 CONF_KEY, OBJECT_SCALE_KEY = "conf_threshold", "object_scale"  # detector metadata_props
 CLASS_CONF_KEY = "conf_thresholds"  # metadata_props: JSON {class: threshold}; classes without one use CONF_KEY's
+NMS_KEY, NMS_CLASS, NMS_AGNOSTIC = "nms", "class", "agnostic"  # metadata_props: which boxes suppress which
+NMS_MODES = (NMS_CLASS, NMS_AGNOSTIC)
 DEFAULT_IOU = 0.5
 DEFAULT_MAX_DET = 50
 BOX_COORDS = 4
@@ -96,6 +102,7 @@ class DetectorInfo:
     conf: float = DEFAULT_CONF  # confidence threshold: detections below it are not there
     object_scale: float | None = None  # detector px per Cornell camera px trained at (None: letterbox)
     class_conf: dict[str, float] = field(default_factory=dict)  # per-class thresholds overriding ``conf``
+    nms: str = NMS_CLASS  # NMS_CLASS or NMS_AGNOSTIC (module docstring)
 
     @property
     def num_classes(self) -> int:
@@ -164,7 +171,10 @@ def detector_info(
         if scale is not None and not scale > 0:
             raise ValueError(f"{OBJECT_SCALE_KEY} must be positive, got {scale}")
         class_conf = parse_class_conf(metadata.get(CLASS_CONF_KEY, "{}"), classes)
-        return DetectorInfo(LAYOUT_GRASP, input_name, size, classes, 1.0, conf, scale, class_conf)
+        nms_mode = metadata.get(NMS_KEY, NMS_CLASS)
+        if nms_mode not in NMS_MODES:
+            raise ValueError(f"{NMS_KEY} must be one of {NMS_MODES}, got {nms_mode!r}")
+        return DetectorInfo(LAYOUT_GRASP, input_name, size, classes, 1.0, conf, scale, class_conf, nms_mode)
     if len(output_shapes) == 1 and len(output_shapes[0]) == 3:
         rows = output_shapes[0][1]
         if "names" in metadata:
@@ -268,15 +278,25 @@ Conf = float | np.ndarray  # one threshold, or one per class id (C,)
 
 
 def _select(
-    boxes: np.ndarray, class_scores: np.ndarray, classes: tuple[str, ...], conf: Conf, iou: float, max_det: int
+    boxes: np.ndarray, class_scores: np.ndarray, classes: tuple[str, ...], conf: Conf, iou: float, max_det: int,
+    agnostic: bool = False,
 ) -> ObjectBoxes:
-    """Best class per candidate, its class's confidence threshold (``conf``: one, or one per class), class-aware
-    NMS."""
+    """Best class per candidate, its class's confidence threshold (``conf``: one, or one per class), NMS:
+    class-aware, or (``agnostic``) over all classes before each class's threshold.  Agnostic NMS starts at
+    the lowest threshold: a lower box suppresses only lower ones, all below every threshold, so decoding at
+    a lower ``conf`` and thresholding afterwards (the validation analysis) keeps the same boxes."""
     cls = np.argmax(class_scores, axis=1) if class_scores.shape[1] else np.zeros(len(boxes), np.int64)
     score = class_scores[np.arange(len(boxes)), cls] if len(boxes) else np.zeros(0, np.float32)
-    ok = score >= (np.asarray(conf, dtype=np.float64)[cls] if np.ndim(conf) else conf)
-    boxes, score, cls = boxes[ok], score[ok], cls[ok]
-    keep = batched_nms(boxes, score, cls, iou, max_det)
+    threshold = np.asarray(conf, dtype=np.float64)[cls] if np.ndim(conf) else np.full(len(score), conf)
+    if agnostic:
+        floor = score >= float(np.min(threshold)) if len(score) else np.zeros(0, bool)
+        boxes, score, cls, threshold = boxes[floor], score[floor], cls[floor], threshold[floor]
+        keep = nms(boxes.reshape(-1, BOX_COORDS), score, iou, len(score))
+        keep = keep[score[keep] >= threshold[keep]][:max_det]
+    else:
+        ok = score >= threshold
+        boxes, score, cls = boxes[ok], score[ok], cls[ok]
+        keep = batched_nms(boxes, score, cls, iou, max_det)
     return ObjectBoxes(
         boxes[keep].astype(np.float64).reshape(-1, BOX_COORDS),
         score[keep].astype(np.float64),
@@ -292,12 +312,13 @@ def decode_grasp_layout(
     conf: Conf = DEFAULT_CONF,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
+    agnostic: bool = False,
 ) -> ObjectBoxes:
     """Our layout for one image: boxes (K, 4) xyxy input px, scores (K, C) -> detections in input px."""
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_COORDS)
     scores = np.asarray(scores, dtype=np.float64)
     scores = scores.reshape(boxes.shape[0], scores.shape[-1] if scores.ndim == 2 else -1)
-    return _select(boxes, scores, tuple(classes), conf, iou, max_det)
+    return _select(boxes, scores, tuple(classes), conf, iou, max_det, agnostic)
 
 
 def decode_ultralytics(
@@ -306,6 +327,7 @@ def decode_ultralytics(
     conf: Conf = DEFAULT_CONF,
     iou: float = DEFAULT_IOU,
     max_det: int = DEFAULT_MAX_DET,
+    agnostic: bool = False,
 ) -> ObjectBoxes:
     """Ultralytics YOLOv8 layout for one image: output (4 + nc, A) or (1, 4 + nc, A) -> detections in input px."""
     out = np.asarray(output, dtype=np.float64)
@@ -317,7 +339,7 @@ def decode_ultralytics(
         raise ValueError(f"expected an output (4 + nc, A), got {out.shape}")
     cx, cy, w, h = out[:BOX_COORDS]
     boxes = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
-    return _select(boxes, out[BOX_COORDS:].T, tuple(classes), conf, iou, max_det)
+    return _select(boxes, out[BOX_COORDS:].T, tuple(classes), conf, iou, max_det, agnostic)
 
 
 def detector_image(rgb: np.ndarray, size: int, scale: float | None = None) -> tuple[np.ndarray, Letterbox]:
@@ -348,12 +370,14 @@ def decode_outputs(
     max_det: int = DEFAULT_MAX_DET,
 ) -> ObjectBoxes:
     """Decode image ``index`` of a batch of session outputs (name -> array), in detector-input pixels
-    (``conf`` None: the detector's thresholds, each class its own, :meth:`DetectorInfo.thresholds`)."""
+    (``conf`` None: the detector's thresholds, each class its own, :meth:`DetectorInfo.thresholds`; NMS by
+    ``info.nms``)."""
     conf = info.thresholds() if conf is None else conf
     if info.layout == LAYOUT_GRASP:
-        return decode_grasp_layout(outputs["boxes"][index], outputs["scores"][index], info.classes, conf, iou, max_det)
+        return decode_grasp_layout(outputs["boxes"][index], outputs["scores"][index], info.classes, conf, iou, max_det,
+                                   info.nms == NMS_AGNOSTIC)
     (out,) = outputs.values()
-    return decode_ultralytics(out[index], info.classes, conf, iou, max_det)
+    return decode_ultralytics(out[index], info.classes, conf, iou, max_det, info.nms == NMS_AGNOSTIC)
 
 
 class OnnxObjectDetector:

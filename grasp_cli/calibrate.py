@@ -6,8 +6,10 @@
 * ``--trials trials.json`` (from ``grasp sim calibrate --model M.onnx`` on validation objects, M exported
   from the same checkpoint): Platt scaling of the score, composed with any calibration the
   checkpoint holds already.
+* ``--reset``: first drop both (opening scale 1, the raw sigmoid score): the checkpoint to fine-tune from
+  when a calibrated one is all there is (``grasp train --init``; validation then measures the raw outputs).
 
-Both go into the checkpoint's config, so ``grasp export`` bakes them into the ONNX graph.
+All go into the checkpoint's config, so ``grasp export`` bakes them into the ONNX graph.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", required=True, type=Path, help="multi-grasp checkpoint the trials' model came from")
     p.add_argument("--trials", type=Path, default=None, help="trials.json written by `grasp sim calibrate`")
     p.add_argument("--opening-scale", type=float, default=None, help="multiply the exported widths by this")
+    p.add_argument("--reset", action="store_true", help="first drop any opening scale and score calibration")
     p.add_argument("--out", required=True, type=Path, help="calibrated checkpoint to write")
     p.set_defaults(func=run)
 
@@ -30,13 +33,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from grasp.models import load_checkpoint, save_checkpoint
 
-    if args.trials is None and args.opening_scale is None:
-        raise ValueError("give --trials (score calibration), --opening-scale, or both")
+    if args.trials is None and args.opening_scale is None and not args.reset:
+        raise ValueError("give --trials (score calibration), --opening-scale, --reset, or several")
     model, ckpt = load_checkpoint(args.checkpoint)
     if ckpt["arch"] != "multigrasp":
         raise ValueError(f"{args.checkpoint} is a {ckpt['arch']} checkpoint; only multi-grasp outputs are calibrated")
     extra = {k: v for k, v in ckpt.items() if k not in ("arch", "config", "state_dict", "normalization")}
     calibration = dict(extra.get("calibration") or {})
+    if args.reset:
+        model.config.opening_scale, model.config.score_scale, model.config.score_shift = 1.0, 1.0, 0.0
+        calibration = {"reset_from": str(args.checkpoint)}
     if args.opening_scale is not None:
         if not 0.5 <= args.opening_scale <= 3.0:
             raise ValueError(f"--opening-scale {args.opening_scale} is outside 0.5-3")

@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from grasp.evaluation.detection import class_ap, no_false_found_threshold, per_class_thresholds
 from grasp.framing import DEFAULT_SCALE, scale_for
-from grasp.objdet_post import OnnxObjectDetector
+from grasp.objdet_post import NMS_MODES, OnnxObjectDetector
 from robot.calibration import load_calibration
 from robot.simulated.tool_frames import tool_boxes
 from robot.simulated.tools import place_tool_scene
@@ -154,6 +154,7 @@ def measure(
         "detector_scale": {f: (round(s, 4) if s else None) for f, s in scales.items()},
         "detector": str(detector.path),
         "detector_version": detector.metadata.get("model_version"),
+        "nms": detector.info.nms,
         "framings": {},
         "rows": rows,
     }
@@ -217,10 +218,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--thresholds", default="0.25,0.3", help="also report recall / false found at these")
     ap.add_argument("--detections", action="store_true", help="also write each frame's detections and truth")
     ap.add_argument("--sheet", type=Path, help="also write a PNG of the first frames with truth and detections")
+    ap.add_argument("--nms", choices=NMS_MODES, help="decode with this NMS instead of the detector's (to choose it)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     det = OnnxObjectDetector(args.detector)
+    if args.nms:
+        det.info = replace(det.info, nms=args.nms)
     res = measure(
         det,
         args.config,

@@ -90,3 +90,18 @@ def test_refuses_a_reversing_fit_and_bad_inputs(tmp_path, capsys):
     assert main(["calibrate", "--checkpoint", str(tmp_path / "s.pt"), "--trials", str(tmp_path / "rev.json"),
                  "--out", str(tmp_path / "o.pt")]) == 2
     assert not (tmp_path / "o.pt").exists()
+
+
+def test_reset_drops_the_calibration(tmp_path, capsys):
+    save_checkpoint(tmp_path / "m.pt", build_model("multigrasp", ANCHORS))
+    _trials(tmp_path / "trials.json", 0.5, -1.0)
+    assert main(["calibrate", "--checkpoint", str(tmp_path / "m.pt"), "--opening-scale", "1.3", "--trials",
+                 str(tmp_path / "trials.json"), "--out", str(tmp_path / "cal.pt")]) == 0
+    assert main(["calibrate", "--checkpoint", str(tmp_path / "cal.pt"), "--reset", "--out",
+                 str(tmp_path / "raw.pt")]) == 0
+    printed = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert (printed["opening_scale"], printed["score_scale"], printed["score_shift"]) == (1.0, 1.0, 0.0)
+    raw, ckpt = load_checkpoint(tmp_path / "raw.pt")
+    assert ckpt["calibration"] == {"reset_from": str(tmp_path / "cal.pt")}
+    plain, _ = load_checkpoint(tmp_path / "m.pt")
+    assert all((a == b).all() for a, b in zip(raw.state_dict().values(), plain.state_dict().values(), strict=True))

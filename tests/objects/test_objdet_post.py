@@ -168,3 +168,25 @@ def test_per_class_thresholds_come_from_the_metadata(tmp_path):
     for bad, words in (('{"z": 0.5}', "has not"), ('{"a": 1.5}', r"\[0, 1\]"), ("[0.5]", "JSON object")):
         with pytest.raises(ValueError, match=words):
             detector_info({**meta, "conf_thresholds": bad}, "image", [1, 3, 64, 64], [])
+
+
+def test_agnostic_nms_keeps_one_box_per_object(tmp_path):
+    # a hammer (0.9) with a weaker "wrench" reading (0.3) on the same box; a lone wrench (0.4) elsewhere;
+    # a "pliers" 0.5 box, below its own 0.6, over the lone wrench: it still suppresses it (validated as such)
+    boxes = np.array([[10, 10, 60, 40], [12, 10, 62, 41], [100, 100, 140, 120], [101, 100, 141, 121]], float)
+    scores = np.array([[0.9, 0, 0], [0, 0, 0.3], [0, 0, 0.4], [0, 0.5, 0]])
+    meta = {"conf_threshold": "0.2", "conf_thresholds": '{"pliers": 0.6}'}
+    aware = OnnxObjectDetector(build_grasp_layout_model(tmp_path / "a.onnx", boxes, scores, NAMES, SIZE, meta))
+    agnostic = OnnxObjectDetector(
+        build_grasp_layout_model(tmp_path / "b.onnx", boxes, scores, NAMES, SIZE, {**meta, "nms": "agnostic"}))
+    assert aware.info.nms == "class" and agnostic.info.nms == "agnostic"
+    white = np.full((SIZE, SIZE, 3), 255, np.uint8)
+    assert aware.detect(white).names == ["hammer", "wrench", "wrench"]
+    assert agnostic.detect(white).names == ["hammer"]
+    # a lower explicit threshold keeps the same boxes above the detector's own (the validation analysis)
+    low = agnostic.detect(white, conf=0.01)
+    assert low.names == ["hammer", "pliers"]
+    kept = low.scores >= agnostic.info.thresholds()[low.class_ids]
+    assert [n for n, k in zip(low.names, kept, strict=True) if k] == agnostic.detect(white).names
+    with pytest.raises(ValueError, match="nms"):
+        detector_info({"model_name": "objdet", "classes": '["a"]', "nms": "sometimes"}, "image", [1, 3, 64, 64], [])

@@ -108,7 +108,11 @@ def test_stamp_writes_per_class_thresholds(tmp_path):
     assert det.info.conf_of("x") == 0.44 and det.info.conf_of("y") == 0.63
     assert onnx.load(str(src)).graph == onnx.load(str(tmp_path / "b.onnx")).graph  # same weights
     again = stamp(tmp_path / "b.onnx", tmp_path / "c.onnx", "4", 0.5)  # restamped without: none left
-    assert "conf_thresholds" not in again
+    assert "conf_thresholds" not in again and again["nms"] == "class"
+    agnostic = stamp(tmp_path / "b.onnx", tmp_path / "e.onnx", "5", 0.5, nms_mode="agnostic")
+    assert OnnxObjectDetector(tmp_path / "e.onnx").info.nms == "agnostic" and agnostic["nms"] == "agnostic"
+    with pytest.raises(ValueError, match="nms"):
+        stamp(src, tmp_path / "f.onnx", "3", 0.5, nms_mode="sometimes")
     for bad in ({"z": 0.4}, {"x": 2.0}):
         with pytest.raises(ValueError, match="conf_thresholds"):
             stamp(src, tmp_path / "d.onnx", "3", 0.63, class_thresholds=bad)
