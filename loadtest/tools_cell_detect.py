@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from grasp.evaluation.detection import class_ap, no_false_found_threshold, per_class_thresholds
 from grasp.framing import DEFAULT_SCALE, scale_for
-from grasp.objdet_post import NMS_MODES, OnnxObjectDetector
+from grasp.objdet_post import NMS_CLASS, NMS_MODES, OnnxObjectDetector
 from robot.calibration import load_calibration
 from robot.simulated.tool_frames import tool_boxes
 from robot.simulated.tools import place_tool_scene
@@ -202,6 +202,23 @@ def at_class_thresholds(rows: list[dict], framing: str, thresholds: dict[str, fl
     }
 
 
+def _join(res: dict, reports: list[Path]) -> None:
+    """Append the frames of earlier reports (same detector version and NMS, other scenes) to ``res["rows"]``."""
+    seen = {r["scene"] for r in res["rows"]}
+    for path in reports:
+        other = json.loads(path.read_text())
+        other.setdefault("nms", NMS_CLASS)  # reports from before the option were class-aware
+        for key in ("detector_version", "nms"):
+            if other.get(key) != res[key]:
+                raise SystemExit(f"{path}: {key} {other.get(key)!r}, this run's is {res[key]!r}")
+        if seen & {r["scene"] for r in other["rows"]}:
+            raise SystemExit(f"{path} repeats scenes of this run")
+        seen |= {r["scene"] for r in other["rows"]}
+        res["rows"] += other["rows"]
+        res.setdefault("also", []).append({"report": str(path), "scenes": other["scenes"], "frames": other["frames"]})
+    res["frames_with_also"] = len(res["rows"])
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--detector", default="models/objdet.onnx")
@@ -219,6 +236,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--detections", action="store_true", help="also write each frame's detections and truth")
     ap.add_argument("--sheet", type=Path, help="also write a PNG of the first frames with truth and detections")
     ap.add_argument("--nms", choices=NMS_MODES, help="decode with this NMS instead of the detector's (to choose it)")
+    ap.add_argument("--also", type=Path, nargs="+", default=[],
+                    help="reports of this script on other validation scenes (same detector, same NMS): their "
+                         "frames join this run's for the threshold choice and the recall / false-found counts")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
@@ -236,6 +256,7 @@ def main(argv: list[str] | None = None) -> None:
         args.detections,
         args.sheet,
     )
+    _join(res, args.also)
     for f in FRAMINGS:
         absent = absent_scores(res["rows"], f)
         stats = res["framings"][f]

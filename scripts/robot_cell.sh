@@ -3,7 +3,8 @@
 # v3 side by side: seeds 1-4 x 30 trials each (seed 0 was used while developing).  Each model set is served by
 # its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in docs/figures/robot-cell/
 # and docs/figures/robot-pick-sim.json.
-# Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory)
+# Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory; SETS="name:models-folder ..." for other
+# model sets, SUMMARY=file for the summary's path)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -12,7 +13,9 @@ TRIALS=${TRIALS:-30}
 mkdir -p runs/robot-cell runs/models-v3
 cp models/objdet.onnx models/singlegrasp.onnx runs/models-v3/
 git show cd1e33f:models/multigrasp.onnx > runs/models-v3/multigrasp.onnx
-for set in shipped:models v3:runs/models-v3; do
+SETS=${SETS:-"shipped:models v3:runs/models-v3"}
+SUMMARY=${SUMMARY:-docs/figures/robot-pick-sim.json}
+for set in $SETS; do
   name=${set%%:*} dir=${set#*:}
   "$PY" -m service --models "$dir" --grpc-port 50991 --http-port 18991 --host 127.0.0.1 \
       > "runs/robot-cell/service-$name.log" 2>&1 &
@@ -24,22 +27,23 @@ for set in shipped:models v3:runs/models-v3; do
   done
   kill $svc; wait $svc 2>/dev/null || true
 done
-"$PY" - "${seeds[@]}" <<'PY'
+"$PY" - "$SUMMARY" "$SETS" "${seeds[@]}" <<'PY'
 import json, statistics, sys
 from collections import Counter
 from pathlib import Path
-seeds = [int(s) for s in sys.argv[1:]]
+summary, names = Path(sys.argv[1]), [s.split(":")[0] for s in sys.argv[2].split()]
+seeds = [int(s) for s in sys.argv[3:]]
 out = {"seeds": seeds, "objects": "random_urdfs 900-999 (held out)", "config": "robot/configs/sim_fixed_camera.yaml"}
-for name in ("shipped", "v3"):
+for name in names:
     reports = [json.loads(Path(f"runs/robot-cell/{name}-s{s}.json").read_text()) for s in seeds]
     rates = [r["success_rate"] for r in reports]
     out[name] = {"model_version": reports[0]["model_version"], "trials_per_seed": reports[0]["trials"],
                  "per_seed": rates, "mean": statistics.mean(rates), "stdev": statistics.stdev(rates),
                  "outcomes": dict(sum((Counter(r["outcomes"]) for r in reports), Counter()))}
     print(name, f"{out[name]['mean']:.3f} ± {out[name]['stdev']:.3f}", rates, out[name]["outcomes"])
-Path("docs/figures/robot-pick-sim.json").write_text(json.dumps(out, indent=1) + "\n")
+summary.write_text(json.dumps(out, indent=1) + "\n")
 Path("docs/figures/robot-cell").mkdir(exist_ok=True)
-for name in ("shipped", "v3"):
+for name in names:
     for s in seeds:  # the per-trial records, so a rerun can be compared trial by trial
         src = Path(f"runs/robot-cell/{name}-s{s}.json")
         Path(f"docs/figures/robot-cell/{src.name}").write_text(src.read_text())
