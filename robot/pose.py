@@ -7,6 +7,12 @@ back-projected onto the horizontal plane through that centre, so the yaw and
 the metric opening stay correct for a tilted camera.  The gripper points down
 (``quaternion_from_euler(pi, 0, psi)``); Baxter's fingers slide along the
 gripper frame's y axis, which is aligned with the closing direction.
+
+With depth, the pose also says how wide the material between the jaws is at the fingertips' height and
+above (``held_width``): the depth along the closing line, back-projected, kept where it stands at or above
+the fingertips.  :func:`robot.safety.check_pose` refuses a grasp whose ``held_width`` is below the
+gripper's closed gap: the fingers would close on air (a spanner handle narrower than the gap, a file blade
+lower than the fingertips).
 """
 
 from __future__ import annotations
@@ -20,12 +26,13 @@ import numpy as np
 from robot.calibration import Calibration, CameraSpec
 from robot.transforms import apply_transform, invert_transform, quat_from_euler
 
-__all__ = ["GripperPose", "PoseError", "project", "pixel_rays", "backproject_plane", "grasp_to_pose"]
+__all__ = ["GripperPose", "PoseError", "project", "pixel_rays", "backproject_plane", "held_width", "grasp_to_pose"]
 
 BASE_FRAME = "base"
 DEPTH_WINDOW_FRACTION = 0.25  # half-size of the depth patch, as a fraction of the jaw size
 MIN_DEPTH_WINDOW_PX = 2
 DEPTH_PERCENTILE = 10.0  # "nearest surface" robust to a few bad pixels
+JAW_LINES = (-0.25, 0.0, 0.25)  # closing lines sampled for held_width, as fractions of the jaw size
 NS_PER_S = 1_000_000_000
 
 
@@ -48,6 +55,7 @@ class GripperPose:
     frame_id: str = BASE_FRAME
     finger_points: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     depth_source: str = "table"
+    held_width: float | None = None  # m between the jaws at or above the fingertips (None: no depth)
 
     def shifted(self, dz: float) -> GripperPose:
         """The same pose ``dz`` metres higher (hover, lift)."""
@@ -65,6 +73,7 @@ class GripperPose:
             self.frame_id,
             self.finger_points,
             self.depth_source,
+            self.held_width,
         )
 
     def to_pose_stamped(self) -> dict:
@@ -91,6 +100,7 @@ class GripperPose:
             "jaw_m": round(self.jaw, 4),
             "surface_z": round(self.surface_z, 4),
             "depth_source": self.depth_source,
+            "held_width_m": None if self.held_width is None else round(self.held_width, 4),
             "score": round(self.score, 4),
         }
 
@@ -150,6 +160,43 @@ def _surface_depth(depth: np.ndarray, camera: CameraSpec, rect: np.ndarray) -> f
     return float(np.percentile(valid, DEPTH_PERCENTILE)) if valid.size else None
 
 
+def _depth_m(depth: np.ndarray, camera: CameraSpec, pixels: np.ndarray) -> np.ndarray:
+    """Depth (m) at pixels (N, 2), nearest pixel; NaN outside the image or where invalid."""
+    px = np.round(pixels).astype(np.int64)
+    inside = (px[:, 0] >= 0) & (px[:, 0] < depth.shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < depth.shape[0])
+    out = np.full(len(px), np.nan)
+    vals = depth[px[inside, 1], px[inside, 0]].astype(np.float64)
+    if np.issubdtype(depth.dtype, np.integer):
+        vals = vals * camera.depth_scale
+    out[inside] = np.where(np.isfinite(vals) & (vals > 0), vals, np.nan)
+    return out
+
+
+def held_width(
+    rect: np.ndarray, depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, tip_z: float
+) -> float:
+    """Width (m), along the closing direction, of what the depth image shows between the finger ends of
+    ``rect`` (5,) at or above ``tip_z`` (base), over a few lines across the jaw; 0 where nothing is."""
+    cx, cy, w, h, theta = np.asarray(rect, dtype=np.float64).reshape(5)
+    u = np.array([math.cos(theta), -math.sin(theta)])
+    v = np.array([-math.sin(theta), -math.cos(theta)])
+    t = np.linspace(-0.5, 0.5, max(2, math.ceil(w) + 1))
+    pixels = np.concatenate([np.array([cx, cy]) + f * h * v + t[:, None] * w * u for f in JAW_LINES])
+    z = _depth_m(depth, camera, pixels)
+    ok = np.isfinite(z)
+    if not ok.any():
+        return 0.0
+    points = apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])
+    points = points[points[:, 2] >= tip_z]
+    if not len(points):
+        return 0.0
+    ends = backproject_plane(camera, base_from_camera, np.array([[cx, cy] - u * w / 2, [cx, cy] + u * w / 2]), tip_z)
+    axis = (ends[1] - ends[0])[:2]
+    axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
+    along = points[:, :2] @ axis
+    return float(along.max() - along.min())
+
+
 def grasp_to_pose(
     rect: np.ndarray,
     calib: Calibration,
@@ -188,6 +235,7 @@ def grasp_to_pose(
     grip = calib.gripper
     tip_z = max(surface_z - grip.finger_depth, calib.table_height + grip.table_clearance)
     position = np.array([centre[0], centre[1], tip_z])
+    held = held_width(r, depth, calib.camera, base_from_camera, tip_z) if depth is not None else None
     return GripperPose(
         position=position,
         orientation=quat_from_euler(math.pi, 0.0, yaw),
@@ -199,4 +247,5 @@ def grasp_to_pose(
         stamp_ns=int(stamp_ns),
         finger_points=fingers,
         depth_source=source,
+        held_width=held,
     )

@@ -32,6 +32,11 @@ def check_pose(pose: GripperPose, calib: Calibration, age_s: float | None = None
             f"grasp opening {pose.opening * 1000:.1f} mm outside the gripper range "
             f"[{g.min_opening * 1000:.1f}, {g.max_opening * 1000:.1f}] mm"
         )
+    if pose.held_width is not None and pose.held_width < g.min_opening:
+        raise SafetyError(
+            f"between the jaws, {pose.held_width * 1000:.1f} mm stands at the fingertips' height: the gripper "
+            f"closes to {g.min_opening * 1000:.1f} mm and would not hold it"
+        )
     ws = calib.workspace
     for name, p in (
         ("grasp", pose.position),

@@ -121,3 +121,42 @@ def test_pose_stamped_shape(sim_calib):
     assert msg["header"]["stamp"] == {"secs": 1500, "nsecs": 123}
     q = msg["pose"]["orientation"]
     np.testing.assert_allclose([q["x"], q["y"], q["z"], q["w"]], quat_from_euler(math.pi, 0, pose.yaw), atol=1e-12)
+
+
+def _bar_depth(calib, t, centre, width, height, closing_yaw, length=0.1):
+    """Optical-axis depth (H, W) of the table with a bar on it: ``width`` along ``closing_yaw``, ``height``
+    tall, ``length`` across (each pixel's ray meets the bar's top if it lands inside its footprint)."""
+    h, w = calib.camera.height, calib.camera.width
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    rays = pixel_rays(calib.camera, np.column_stack([u.ravel(), v.ravel()])) @ t[:3, :3].T
+    axis = np.array([math.cos(closing_yaw), math.sin(closing_yaw)])
+    across = np.array([-axis[1], axis[0]])
+    scale = np.full(len(rays), np.nan)
+    for z in (calib.table_height + height, calib.table_height):  # top first, then the table around it
+        s = (z - t[2, 3]) / rays[:, 2]
+        xy = t[:2, 3] + s[:, None] * rays[:, :2] - centre[:2]
+        on = (np.abs(xy @ axis) <= width / 2) & (np.abs(xy @ across) <= length / 2) if z > calib.table_height else True
+        scale = np.where(np.isnan(scale) & on, s, scale)
+    return scale.reshape(h, w).astype(np.float32)
+
+
+@pytest.mark.parametrize(("width", "height", "held"), [(0.03, 0.02, True), (0.01, 0.02, False), (0.03, 0.004, False)])
+def test_held_width_sees_what_the_fingers_would_close_on(sim_calib, width, height, held):
+    from robot.safety import SafetyError, check_pose
+
+    calib = sim_calib
+    t = calib.base_from_camera()
+    centre = np.array([0.75, 0.33, calib.table_height + height])
+    depth = _bar_depth(calib, t, centre, width, height, 0.4)
+    rect = _grasp_pixels(calib, t, centre, 0.4, width + 0.02)
+    pose = grasp_to_pose(rect, calib, t, depth=depth)
+    # a 4 mm blade lies below the fingertips (table clearance 6 mm): nothing between the jaws
+    expected = width if height > calib.gripper.table_clearance else 0.0
+    assert pose.held_width == pytest.approx(expected, abs=0.003)
+    assert pose.to_json()["held_width_m"] == pytest.approx(pose.held_width, abs=1e-4)
+    if held:
+        check_pose(pose, calib)
+    else:
+        with pytest.raises(SafetyError, match="closes to 16.0 mm"):
+            check_pose(pose, calib)
+    assert grasp_to_pose(rect, calib, t).held_width is None  # no depth: not judged
