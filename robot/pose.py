@@ -147,16 +147,22 @@ def backproject_plane(
     return origin + t[:, None] * rays
 
 
+def _metres(values: np.ndarray, camera: CameraSpec) -> np.ndarray:
+    """Depth values (any shape) -> float64 metres, NaN where invalid (0, NaN, inf)."""
+    out = values.astype(np.float64)
+    if np.issubdtype(values.dtype, np.integer):
+        out = out * camera.depth_scale
+    return np.where(np.isfinite(out) & (out > 0), out, np.nan)
+
+
 def _surface_depth(depth: np.ndarray, camera: CameraSpec, rect: np.ndarray) -> float | None:
     """Nearest valid depth (m, along the optical axis) in a patch around the rectangle centre."""
     cx, cy, _, h = rect[:4]
     half = max(MIN_DEPTH_WINDOW_PX, round(DEPTH_WINDOW_FRACTION * h))
     x0, x1 = max(0, round(cx) - half), min(depth.shape[1], round(cx) + half + 1)
     y0, y1 = max(0, round(cy) - half), min(depth.shape[0], round(cy) + half + 1)
-    patch = depth[y0:y1, x0:x1].astype(np.float64)
-    if np.issubdtype(depth.dtype, np.integer):
-        patch = patch * camera.depth_scale
-    valid = patch[np.isfinite(patch) & (patch > 0)]
+    patch = _metres(depth[y0:y1, x0:x1], camera)
+    valid = patch[np.isfinite(patch)]
     return float(np.percentile(valid, DEPTH_PERCENTILE)) if valid.size else None
 
 
@@ -165,18 +171,21 @@ def _depth_m(depth: np.ndarray, camera: CameraSpec, pixels: np.ndarray) -> np.nd
     px = np.round(pixels).astype(np.int64)
     inside = (px[:, 0] >= 0) & (px[:, 0] < depth.shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < depth.shape[0])
     out = np.full(len(px), np.nan)
-    vals = depth[px[inside, 1], px[inside, 0]].astype(np.float64)
-    if np.issubdtype(depth.dtype, np.integer):
-        vals = vals * camera.depth_scale
-    out[inside] = np.where(np.isfinite(vals) & (vals > 0), vals, np.nan)
+    out[inside] = _metres(depth[px[inside, 1], px[inside, 0]], camera)
     return out
 
 
 def held_width(
-    rect: np.ndarray, depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, tip_z: float
+    rect: np.ndarray,
+    depth: np.ndarray,
+    camera: CameraSpec,
+    base_from_camera: np.ndarray,
+    tip_z: float,
+    closing: np.ndarray,
 ) -> float:
-    """Width (m), along the closing direction, of what the depth image shows between the finger ends of
-    ``rect`` (5,) at or above ``tip_z`` (base), over a few lines across the jaw; 0 where nothing is."""
+    """Width (m), along ``closing`` (the unit closing direction (2,) in base xy), of what the depth image
+    shows between the finger ends of ``rect`` (5,) at or above ``tip_z`` (base), over a few lines across
+    the jaw; 0 where nothing is."""
     cx, cy, w, h, theta = np.asarray(rect, dtype=np.float64).reshape(5)
     u = np.array([math.cos(theta), -math.sin(theta)])
     v = np.array([-math.sin(theta), -math.cos(theta)])
@@ -190,10 +199,7 @@ def held_width(
     points = points[points[:, 2] >= tip_z]
     if not len(points):
         return 0.0
-    ends = backproject_plane(camera, base_from_camera, np.array([[cx, cy] - u * w / 2, [cx, cy] + u * w / 2]), tip_z)
-    axis = (ends[1] - ends[0])[:2]
-    axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
-    along = points[:, :2] @ axis
+    along = points[:, :2] @ np.asarray(closing, dtype=np.float64)
     return float(along.max() - along.min())
 
 
@@ -235,7 +241,8 @@ def grasp_to_pose(
     grip = calib.gripper
     tip_z = max(surface_z - grip.finger_depth, calib.table_height + grip.table_clearance)
     position = np.array([centre[0], centre[1], tip_z])
-    held = held_width(r, depth, calib.camera, base_from_camera, tip_z) if depth is not None else None
+    closing_xy = np.array([math.cos(closing), math.sin(closing)])
+    held = held_width(r, depth, calib.camera, base_from_camera, tip_z, closing_xy) if depth is not None else None
     return GripperPose(
         position=position,
         orientation=quat_from_euler(math.pi, 0.0, yaw),
