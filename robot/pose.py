@@ -147,6 +147,11 @@ def backproject_plane(
     return origin + t[:, None] * rays
 
 
+def _image_axes(theta: float) -> tuple[np.ndarray, np.ndarray]:
+    """A rectangle's image directions (2,) each: along its opening (finger to finger) and along its jaw."""
+    return np.array([math.cos(theta), -math.sin(theta)]), np.array([-math.sin(theta), -math.cos(theta)])
+
+
 def _metres(values: np.ndarray, camera: CameraSpec) -> np.ndarray:
     """Depth values (any shape) -> float64 metres, NaN where invalid (0, NaN, inf)."""
     out = values.astype(np.float64)
@@ -187,8 +192,7 @@ def held_width(
     shows between the finger ends of ``rect`` (5,) at or above ``tip_z`` (base), over a few lines across
     the jaw; 0 where nothing is."""
     cx, cy, w, h, theta = np.asarray(rect, dtype=np.float64).reshape(5)
-    u = np.array([math.cos(theta), -math.sin(theta)])
-    v = np.array([-math.sin(theta), -math.cos(theta)])
+    u, v = _image_axes(theta)
     t = np.linspace(-0.5, 0.5, max(2, math.ceil(w) + 1))
     pixels = np.concatenate([np.array([cx, cy]) + f * h * v + t[:, None] * w * u for f in JAW_LINES])
     z = _depth_m(depth, camera, pixels)
@@ -228,10 +232,9 @@ def grasp_to_pose(
             source = "depth"
     surface_z = max(surface_z, calib.table_height)
     centre = backproject_plane(calib.camera, base_from_camera, centre_px, surface_z)[0]
-    u = np.array([math.cos(theta), -math.sin(theta)])
+    u, v = _image_axes(theta)
     fingers_px = np.array([[cx, cy] - u * w / 2, [cx, cy] + u * w / 2])
     fingers = backproject_plane(calib.camera, base_from_camera, fingers_px, surface_z)
-    v = np.array([-math.sin(theta), -math.cos(theta)])
     jaw_px = np.array([[cx, cy] - v * h / 2, [cx, cy] + v * h / 2])
     jaws = backproject_plane(calib.camera, base_from_camera, jaw_px, surface_z)
     d = fingers[1] - fingers[0]
