@@ -134,6 +134,21 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
         "spanner, file) instead of a random_urdfs object (default 0)",
     )
     g.add_argument(
+        "--closed-gap",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="gap the fingers close to, in metres (default 0: fully closed; the simulated cell's Baxter: 0.016)",
+    )
+    g.add_argument(
+        "--tip-clearance",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the fingertips' lowest height above the table, in metres (default: the simulated gripper's, "
+        "sim.gripper.TIP_CLEARANCE; the simulated cell's Baxter: 0.006)",
+    )
+    g.add_argument(
         "--engine",
         choices=ENGINES,
         default="local",
@@ -193,6 +208,8 @@ def _generate(args: argparse.Namespace) -> int:
         n_random=args.random,
         camera_height=args.camera_height,
         tool_fraction=args.tools,
+        closed_gap=args.closed_gap,
+        **({} if args.tip_clearance is None else {"tip_clearance": args.tip_clearance}),
         **_scene_fields(args),
     )
     try:

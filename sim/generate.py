@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from sim.defaults import CAMERA_HEIGHT_RANGE, DEFAULT_ANTIPODAL, DEFAULT_RANDOM, TRAIN_OBJECTS
 from sim.engines import default_workers, imap_unordered
+from sim.gripper import TIP_CLEARANCE, Fingers
 from sim.labels import LABEL_JAW_PX, encode_cornell, label_scene, sample_stem, write_files
 from sim.objects import check_training_objects, parse_objects
 from sim.randomise import DrawOptions
@@ -59,6 +60,11 @@ class GenerateConfig:
     camera_height: tuple[float, float] = CAMERA_HEIGHT_RANGE  # m, randomised scenes
     tool_fraction: float = 0.0  # probability that an object is a procedural tool (sim.tools)
     tool_classes: tuple[str, ...] = TOOL_CLASSES
+    closed_gap: float = 0.0  # m, the gap the fingers close to (sim.gripper.Fingers)
+    tip_clearance: float = TIP_CLEARANCE  # m, the fingertips' lowest height above the table
+
+    def fingers(self) -> Fingers:
+        return Fingers(self.closed_gap, self.tip_clearance)
 
     def draw_options(self) -> DrawOptions:
         return DrawOptions(self.object_scale, self.camera_height, self.tool_fraction, self.tool_classes)
@@ -75,6 +81,7 @@ class GenerateConfig:
         if self.n_antipodal < 0 or self.n_random < 0 or self.n_antipodal + self.n_random == 0:
             raise ValueError("need at least one candidate per object")
         self.draw_options().validate(self.randomise)
+        self.fingers().validate()
         check_training_objects(parse_objects(self.objects))
 
     def content(self) -> dict:
@@ -123,7 +130,7 @@ def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
     n = int(np.random.default_rng(s_count).integers(cfg.min_objects, cfg.max_objects + 1))
     spec = make_scene(world, s_scene, refs, n, cfg.physics, cfg.randomise, cfg.image_size, cfg.draw_options())
     labelled = label_scene(
-        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, cfg.jaw_px
+        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, cfg.jaw_px, cfg.fingers()
     )
     stem = sample_stem(index)
     trials = [

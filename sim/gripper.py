@@ -58,13 +58,38 @@ PARK_POSITION = (0.9, 0.9, 0.5)  # out of the camera's view
 
 
 @dataclass(frozen=True)
+class Fingers:
+    """How far the fingers close (inner gap, m) and how close to the table the fingertips may go (m).
+
+    The default, :data:`SIM_FINGERS`, is this simulation's gripper (fingers that close fully, 4 mm
+    clearance).  The simulated cell's Baxter (robot/configs/sim_fixed_camera.yaml) closes to a 16 mm gap
+    (``min_opening``: its narrow fingers in the slot the cell uses) and keeps 6 mm clear
+    (``table_clearance``); labels made with ``Fingers(0.016, 0.006)`` are grasps that gripper can make.
+    """
+
+    closed_gap: float = 0.0
+    tip_clearance: float = TIP_CLEARANCE
+
+    def validate(self) -> None:
+        if not 0.0 <= self.closed_gap < MAX_OPENING - OPEN_MARGIN:
+            raise ValueError(f"closed_gap must be in [0, {MAX_OPENING - OPEN_MARGIN:.3f}) m, got {self.closed_gap}")
+        if not 0.0 <= self.tip_clearance <= GRASP_DEPTH:
+            raise ValueError(f"tip_clearance must be in [0, {GRASP_DEPTH}] m, got {self.tip_clearance}")
+
+
+SIM_FINGERS = Fingers()
+
+
+@dataclass(frozen=True)
 class GraspPose:
-    """A grasp in the world: fingertip centre (3,), yaw of the opening direction, opening width (m)."""
+    """A grasp in the world: fingertip centre (3,), yaw of the opening direction, opening width (m), and the
+    gap the fingers close to (m)."""
 
     position: tuple[float, float, float]
     yaw: float
     width: float
     approach_z: float
+    closed_gap: float = 0.0
 
     @property
     def opening(self) -> float:
@@ -180,7 +205,12 @@ class Gripper:
 
 
 def plan_grasp(
-    rect: np.ndarray, camera: Camera, depth: np.ndarray, table_z: float, heights: np.ndarray | None = None
+    rect: np.ndarray,
+    camera: Camera,
+    depth: np.ndarray,
+    table_z: float,
+    heights: np.ndarray | None = None,
+    fingers: Fingers = SIM_FINGERS,
 ) -> GraspPose:
     """A rectangle (5,) in image pixels and the sensor depth (H, W) -> a world grasp.
 
@@ -188,7 +218,8 @@ def plan_grasp(
     (its :data:`TOP_PERCENTILE` height), not the centre pixel, so concave
     objects (an upright mug, whose centre pixel sees the inside) are grasped
     by their walls; holes (depth 0) are ignored.  ``heights`` (H, W), the world
-    height of every pixel (NaN at holes), may be passed to save recomputing it.
+    height of every pixel (NaN at holes), may be passed to save recomputing it.  ``fingers`` sets the
+    fingertips' lowest height and the gap they close to.
     """
     rect = np.asarray(rect, dtype=np.float64).reshape(5)
     if heights is None:
@@ -200,7 +231,7 @@ def plan_grasp(
     h_in = heights[inside & valid_all]
     top = float(np.percentile(h_in, TOP_PERCENTILE)) if h_in.size else table_z + DEFAULT_OBJECT_HEIGHT
     top = max(top, table_z)
-    tip_z = max(table_z + TIP_CLEARANCE, top - GRASP_DEPTH)
+    tip_z = max(table_z + fingers.tip_clearance, top - GRASP_DEPTH)
     cx, cy, w, _, theta = rect
     u = np.array([np.cos(theta), -np.sin(theta)])
     ends = np.array([[cx, cy] - u * w / 2, [cx, cy] + u * w / 2])
@@ -213,6 +244,7 @@ def plan_grasp(
         yaw=float(np.arctan2(d[1], d[0])),
         width=float(np.hypot(d[0], d[1])),
         approach_z=float(max(scene_top, top) + APPROACH_CLEARANCE),
+        closed_gap=fingers.closed_gap,
     )
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from grasp.geometry import to_corners, wrap_angle
 from sim.defaults import DEFAULT_ANTIPODAL, DEFAULT_RANDOM
-from sim.gripper import FINGER_THICKNESS, MAX_OPENING, OPEN_MARGIN
+from sim.gripper import FINGER_THICKNESS, MAX_OPENING, OPEN_MARGIN, SIM_FINGERS, Fingers
 from sim.scene import TABLE_Z, Observation, SceneSpec, World
 from sim.trial import TrialResult, execute, scene_layout
 
@@ -210,8 +210,13 @@ def label_scene(
     n_antipodal: int = DEFAULT_ANTIPODAL,
     n_random: int = DEFAULT_RANDOM,
     jaw_px: float = LABEL_JAW_PX,
+    fingers: Fingers = SIM_FINGERS,
 ) -> LabelledScene:
-    """Render ``spec``, propose candidates for every visible object and execute each one."""
+    """Render ``spec``, propose candidates for every visible object and execute each one with ``fingers``.
+
+    The candidates do not depend on ``fingers``: the same scene labelled with two grippers has the same
+    rectangles, and only their outcomes differ.
+    """
     world.build(spec)
     obs = world.render()
     candidates: list[Candidate] = []
@@ -219,7 +224,7 @@ def label_scene(
         candidates += antipodal_candidates(obs, index, n_antipodal, rng, jaw_px)
         candidates += random_candidates(obs, index, n_random, rng, jaw_px)
     layout = scene_layout(world, spec) if len(spec.objects) > 1 else None
-    results = [execute(world, spec, obs.plan(c.rect), c.target, layout) for c in candidates]
+    results = [execute(world, spec, obs.plan(c.rect, fingers), c.target, layout) for c in candidates]
     return LabelledScene(spec, obs, candidates, results)
 
 

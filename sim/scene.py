@@ -24,7 +24,7 @@ import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
 from sim.camera import Camera
-from sim.gripper import GraspPose, Gripper, plan_grasp
+from sim.gripper import SIM_FINGERS, Fingers, GraspPose, Gripper, plan_grasp
 from sim.objects import ObjectRef
 from sim.physics import GRAVITY, PHYSICS_MODES, SOLVER_ITERATIONS, TIME_STEP
 from sim.randomise import DrawOptions, draw_scene
@@ -168,9 +168,9 @@ class Observation:
         """World height (H, W) of every pixel of the sensor depth, NaN at holes."""
         return self.camera.point_cloud(self.depth)[..., 2]
 
-    def plan(self, rect: np.ndarray) -> GraspPose:
+    def plan(self, rect: np.ndarray, fingers: Fingers = SIM_FINGERS) -> GraspPose:
         """The world grasp for a rectangle (5,) in this view's pixels (see :func:`sim.gripper.plan_grasp`)."""
-        return plan_grasp(rect, self.camera, self.depth, TABLE_Z, self.heights)
+        return plan_grasp(rect, self.camera, self.depth, TABLE_Z, self.heights, fingers)
 
     def object_mask(self, index: int) -> np.ndarray:
         """Visible pixels (H, W) bool of scene object ``index``."""

@@ -168,9 +168,9 @@ class _Run:
                     return z, touched
         return z1, touched
 
-    def close(self) -> None:
-        """Close the fingers fully (force-limited) until they stop moving."""
-        self.g.set_fingers(0.0)
+    def close(self, gap: float) -> None:
+        """Close the fingers towards ``gap`` (m; force-limited) until they stop moving."""
+        self.g.set_fingers(gap)
         start = self.steps
         self.step(_steps(MIN_CLOSE_TIME))
         gap = self.g.gap()
@@ -227,7 +227,7 @@ def run_trial(world: World, pose: GraspPose, target: int | None) -> TrialResult:
 
     # 1. force-guarded descent; 2. close with a force limit
     z, descent = run.move_z(z0, tip_z, DESCEND_SPEED, guard=True)
-    run.close()
+    run.close(pose.closed_gap)
     if not [i for i in candidates if held(i)]:
         return result("missed", [])
     # 3. lift and hold

@@ -126,8 +126,8 @@ def test_an_old_manifest_resumes(dataset):
     """Datasets made before the generator options existed (no such keys in the manifest) still resume."""
     path = dataset / "manifest.json"
     saved = path.read_text()
-    old = {k: v for k, v in json.loads(saved).items()
-           if k not in ("object_scale", "camera_height", "tool_fraction", "tool_classes")}
+    newer = ("object_scale", "camera_height", "tool_fraction", "tool_classes", "closed_gap", "tip_clearance")
+    old = {k: v for k, v in json.loads(saved).items() if k not in newer}
     path.write_text(json.dumps(old))
     try:
         assert main(["generate", "--out", str(dataset), "--workers", "1", *TINY]) == 0
@@ -154,9 +154,24 @@ def test_generator_options_clutter_of_8_tools_scale_camera(tmp_path):
     assert len(CornellDataset(out)) == 1
 
 
+def test_the_cells_fingers_relabel_the_same_candidates(dataset, tmp_path):
+    """``--closed-gap``/``--tip-clearance``: the same scenes and rectangles, executed with the cell's fingers."""
+    out = tmp_path / "cell"
+    cell = ["--closed-gap", "0.016", "--tip-clearance", "0.006"]
+    assert main(["generate", "--out", str(out), "--workers", "1", *TINY, *cell]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["closed_gap"] == 0.016 and manifest["tip_clearance"] == 0.006
+    for name in ("pcd100000trials.json", "pcd100001trials.json"):
+        full, narrow = (json.loads((d / name).read_text()) for d in (dataset, out))
+        assert [t["rect"] for t in full] == [t["rect"] for t in narrow] and full
+    assert main(["generate", "--out", str(out), "--workers", "1", *TINY]) == 2  # other fingers: refused
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
+        (["--closed-gap", "0.2"], "closed_gap"),
+        (["--tip-clearance", "-0.01"], "tip_clearance"),
         (["--object-scale", "2-1"], "LO <= HI"),
         (["--camera-height", "0.1-0.7"], "camera height"),
         (["--camera-height", "0.7-0.8", "--no-randomise"], "randomised"),

@@ -1,11 +1,11 @@
-"""sim.gripper / sim.trial: known-good and known-bad grasps on a box; grasp depth on a concave mug."""
+"""sim.gripper / sim.trial: good and bad grasps on a box; grasp depth on a concave mug; the cell's fingers."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim.gripper import GRASP_DEPTH, MAX_OPENING, PARK_POSITION
+from sim.gripper import GRASP_DEPTH, MAX_OPENING, PARK_POSITION, TIP_CLEARANCE, Fingers
 from sim.labels import LABEL_JAW_PX, LABEL_PAD_PX
 from sim.scene import TABLE_Z, LightSpec, ObjectSpec, SceneSpec, TableSpec
 from sim.trial import LIFT_HEIGHT, execute
@@ -99,3 +99,48 @@ def test_grasp_depth_of_a_concave_mug(world):
     pose = obs.plan(rect)
     assert pose.position[2] == pytest.approx(rim - GRASP_DEPTH, abs=0.01)
     assert execute(world, spec, pose, 0).success
+
+
+# The simulated cell's Baxter (robot/configs/sim_fixed_camera.yaml: gripper.min_opening, gripper.table_clearance)
+CELL_FINGERS = Fingers(closed_gap=0.016, tip_clearance=0.006)
+THIN = 0.012  # m: a cube narrower than the cell's closed gap
+
+
+@pytest.fixture(scope="module")
+def thin_cube(world):
+    scale = THIN / CUBE
+    spec = _single("cube_small", (0.0, 0.01, THIN / 2), scale=scale)
+    world.build(spec)
+    world.settle()
+    spec = world.current_spec()
+    world.build(spec)
+    obs = world.render(noise=False)
+    uv, _ = obs.camera.project(np.array(spec.objects[0].position))
+    px = THIN / obs.camera.metres_per_pixel(TABLE_Z)
+    return spec, obs, np.array([uv[0], uv[1], px + LABEL_PAD_PX, LABEL_JAW_PX, 0.0])
+
+
+def test_fingers_that_close_to_a_gap_miss_what_is_narrower(world, thin_cube):
+    """The same rectangle on a 12 mm cube: fingers that close fully lift it, the cell's 16 mm gap closes on air."""
+    spec, obs, rect = thin_cube
+    assert execute(world, spec, obs.plan(rect), 0).success
+    pose = obs.plan(rect, CELL_FINGERS)
+    assert pose.closed_gap == CELL_FINGERS.closed_gap
+    result = execute(world, spec, pose, 0)
+    assert not result.success and result.reason == "missed"
+
+
+def test_tip_clearance_sets_the_lowest_fingertip_height(thin_cube):
+    """On a 12 mm cube the grasp depth would take the fingertips below the table: the clearance stops them."""
+    _, obs, rect = thin_cube
+    assert obs.plan(rect).position[2] == pytest.approx(TABLE_Z + TIP_CLEARANCE)
+    assert obs.plan(rect, CELL_FINGERS).position[2] == pytest.approx(TABLE_Z + CELL_FINGERS.tip_clearance)
+
+
+@pytest.mark.parametrize(
+    "fingers, message",
+    [(Fingers(closed_gap=-0.001), "closed_gap"), (Fingers(closed_gap=0.09), "closed_gap"), (Fingers(0, 0.05), "tip")],
+)
+def test_impossible_fingers_are_named(fingers, message):
+    with pytest.raises(ValueError, match=message):
+        fingers.validate()
