@@ -105,6 +105,7 @@ class GripperSpec(_Strict):
     margin: float = Field(default=0.01, ge=0, description="open this much wider than the grasp first")
     finger_depth: float = Field(default=0.02, ge=0, description="fingertips below the grasped surface")
     table_clearance: float = Field(default=0.005, ge=0, description="fingertips never closer to the table")
+    finger_thickness: float = Field(default=0.01, gt=0, description="each finger, along the closing direction")
 
     @model_validator(mode="after")
     def _ordered(self) -> GripperSpec:

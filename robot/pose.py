@@ -12,7 +12,9 @@ With depth, the pose also says how wide the material between the jaws is at the 
 above (``held_width``): the depth along the closing line, back-projected, kept where it stands at or above
 the fingertips.  :func:`robot.safety.check_pose` refuses a grasp whose ``held_width`` is below the
 gripper's closed gap: the fingers would close on air (a spanner handle narrower than the gap, a file blade
-lower than the fingertips).
+lower than the fingertips).  It also says how high the surface is where each finger comes down
+(``landing_z``: beyond the rectangle's ends, where the opened fingers are): a finger landing on a hammer's
+head or on a neighbour would stop the descent, so :func:`robot.safety.check_pose` refuses such a grasp.
 """
 
 from __future__ import annotations
@@ -26,13 +28,23 @@ import numpy as np
 from robot.calibration import Calibration, CameraSpec
 from robot.transforms import apply_transform, invert_transform, quat_from_euler
 
-__all__ = ["GripperPose", "PoseError", "project", "pixel_rays", "backproject_plane", "held_width", "grasp_to_pose"]
+__all__ = [
+    "GripperPose",
+    "PoseError",
+    "project",
+    "pixel_rays",
+    "backproject_plane",
+    "held_width",
+    "landing_height",
+    "grasp_to_pose",
+]
 
 BASE_FRAME = "base"
 DEPTH_WINDOW_FRACTION = 0.25  # half-size of the depth patch, as a fraction of the jaw size
 MIN_DEPTH_WINDOW_PX = 2
 DEPTH_PERCENTILE = 10.0  # "nearest surface" robust to a few bad pixels
 JAW_LINES = (-0.25, 0.0, 0.25)  # closing lines sampled for held_width, as fractions of the jaw size
+LANDING_PERCENTILE = 90.0  # of the heights under a finger's footprint: its top, robust to a few bad pixels
 NS_PER_S = 1_000_000_000
 
 
@@ -56,6 +68,7 @@ class GripperPose:
     finger_points: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     depth_source: str = "table"
     held_width: float | None = None  # m between the jaws at or above the fingertips (None: no depth)
+    landing_z: float | None = None  # highest surface (base z) under the opened fingers (None: no depth there)
 
     def shifted(self, dz: float) -> GripperPose:
         """The same pose ``dz`` metres higher (hover, lift)."""
@@ -74,6 +87,7 @@ class GripperPose:
             self.finger_points,
             self.depth_source,
             self.held_width,
+            self.landing_z,
         )
 
     def to_pose_stamped(self) -> dict:
@@ -101,6 +115,7 @@ class GripperPose:
             "surface_z": round(self.surface_z, 4),
             "depth_source": self.depth_source,
             "held_width_m": None if self.held_width is None else round(self.held_width, 4),
+            "landing_z": None if self.landing_z is None else round(self.landing_z, 4),
             "score": round(self.score, 4),
         }
 
@@ -207,6 +222,36 @@ def held_width(
     return float(along.max() - along.min())
 
 
+def landing_height(
+    rect: np.ndarray,
+    depth: np.ndarray,
+    camera: CameraSpec,
+    base_from_camera: np.ndarray,
+    reach: tuple[float, float],
+    opening: float,
+) -> float | None:
+    """Highest surface (base z) under either finger as it comes down, or None where no valid depth lies there.
+
+    A finger's footprint is ``reach`` = (inner, outer) metres from the centre of ``rect`` (5,) along its
+    opening, on both sides, across the jaw; ``opening`` (m) is the rectangle's metric width, which scales
+    metres to its pixels.
+    """
+    cx, cy, w, h, theta = np.asarray(rect, dtype=np.float64).reshape(5)
+    u, v = _image_axes(theta)
+    px_per_m = w / max(opening, 1e-9)
+    inner, outer = reach[0] * px_per_m, reach[1] * px_per_m
+    t = np.linspace(inner, outer, max(2, math.ceil(outer - inner) + 1))
+    tops = []
+    for side in (-1.0, 1.0):
+        pixels = np.concatenate([np.array([cx, cy]) + f * h * v + side * t[:, None] * u for f in JAW_LINES])
+        z = _depth_m(depth, camera, pixels)
+        ok = np.isfinite(z)
+        if ok.any():
+            points = apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])
+            tops.append(float(np.percentile(points[:, 2], LANDING_PERCENTILE)))
+    return max(tops) if tops else None
+
+
 def grasp_to_pose(
     rect: np.ndarray,
     calib: Calibration,
@@ -245,11 +290,17 @@ def grasp_to_pose(
     tip_z = max(surface_z - grip.finger_depth, calib.table_height + grip.table_clearance)
     position = np.array([centre[0], centre[1], tip_z])
     closing_xy = np.array([math.cos(closing), math.sin(closing)])
-    held = held_width(r, depth, calib.camera, base_from_camera, tip_z, closing_xy) if depth is not None else None
+    opening = float(np.linalg.norm(d[:2]))
+    held = landing = None
+    if depth is not None:
+        held = held_width(r, depth, calib.camera, base_from_camera, tip_z, closing_xy)
+        inner = min(opening + grip.margin, grip.max_opening) / 2  # the fingers' inner faces, opened
+        reach = (inner, inner + grip.finger_thickness)
+        landing = landing_height(r, depth, calib.camera, base_from_camera, reach, opening)
     return GripperPose(
         position=position,
         orientation=quat_from_euler(math.pi, 0.0, yaw),
-        opening=float(np.linalg.norm(d[:2])),
+        opening=opening,
         jaw=float(np.linalg.norm((jaws[1] - jaws[0])[:2])),
         yaw=yaw,
         surface_z=float(surface_z),
@@ -258,4 +309,5 @@ def grasp_to_pose(
         finger_points=fingers,
         depth_source=source,
         held_width=held,
+        landing_z=landing,
     )

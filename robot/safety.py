@@ -7,6 +7,9 @@ from robot.pose import GripperPose
 
 __all__ = ["SafetyError", "check_pose", "check_age"]
 
+# A finger may come down on a surface this far above its tip (m): the depth noise of a surface it clears.
+LANDING_TOLERANCE = 0.005
+
 
 class SafetyError(RuntimeError):
     """A command was refused; the message says why.  Nothing was sent to the robot."""
@@ -36,6 +39,11 @@ def check_pose(pose: GripperPose, calib: Calibration, age_s: float | None = None
         raise SafetyError(
             f"between the jaws, {pose.held_width * 1000:.1f} mm stands at the fingertips' height: the gripper "
             f"closes to {g.min_opening * 1000:.1f} mm and would not hold it"
+        )
+    if pose.landing_z is not None and pose.landing_z > pose.position[2] + LANDING_TOLERANCE:
+        raise SafetyError(
+            f"a finger would come down on a surface {(pose.landing_z - pose.position[2]) * 1000:.1f} mm above "
+            "the fingertips' grasp height and stop the descent"
         )
     ws = calib.workspace
     for name, p in (

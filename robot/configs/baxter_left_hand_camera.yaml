@@ -24,6 +24,7 @@ gripper:
   margin: 0.01
   finger_depth: 0.02
   table_clearance: 0.005
+  finger_thickness: 0.01  # extended narrow fingers along the closing direction (baxter_description)
 workspace:
   min: [0.45, -0.10, -0.215]
   max: [0.95, 0.60, 0.35]

@@ -21,6 +21,7 @@ gripper:
   margin: 0.02
   finger_depth: 0.03
   table_clearance: 0.006
+  finger_thickness: 0.01  # extended narrow fingers along the closing direction (baxter_description)
 workspace:
   min: [0.45, 0.0, -0.199]
   max: [1.00, 0.65, 0.30]

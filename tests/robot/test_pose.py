@@ -160,3 +160,27 @@ def test_held_width_sees_what_the_fingers_would_close_on(sim_calib, width, heigh
         with pytest.raises(SafetyError, match="closes to 16.0 mm"):
             check_pose(pose, calib)
     assert grasp_to_pose(rect, calib, t).held_width is None  # no depth: not judged
+
+
+@pytest.mark.parametrize(("width", "rect_width", "lands_on_it"), [(0.03, 0.05, False), (0.10, 0.03, True)])
+def test_landing_height_sees_where_the_fingers_come_down(sim_calib, width, rect_width, lands_on_it):
+    """A 20 mm tall block: a grasp spanning it opens its fingers beside it onto the table; a grasp narrower than
+    the block brings both fingers down on its top, and the pose is refused before any motion."""
+    from robot.safety import SafetyError, check_pose
+
+    calib = sim_calib
+    t = calib.base_from_camera()
+    height = 0.02
+    centre = np.array([0.75, 0.33, calib.table_height + height])
+    depth = _bar_depth(calib, t, centre, width, height, 0.4)
+    pose = grasp_to_pose(_grasp_pixels(calib, t, centre, 0.4, rect_width), calib, t, depth=depth)
+    expected = calib.table_height + (height if lands_on_it else 0.0)
+    assert pose.landing_z == pytest.approx(expected, abs=0.002)
+    assert pose.to_json()["landing_z"] == pytest.approx(pose.landing_z, abs=1e-4)
+    if lands_on_it:
+        with pytest.raises(SafetyError, match="come down on a surface"):
+            check_pose(pose, calib)
+    else:
+        check_pose(pose, calib)
+    assert pose.shifted(0.1).landing_z == pose.landing_z
+    assert grasp_to_pose(_grasp_pixels(calib, t, centre, 0.4, rect_width), calib, t).landing_z is None
