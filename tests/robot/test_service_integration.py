@@ -32,6 +32,22 @@ START_TIMEOUT_S = 60.0
 FRAMES = 4
 
 
+def _wait_serving(target: str, timeout_s: float) -> None:
+    """Until grpc.health.v1 says SERVING: the listeners bind before the models load (slow on a busy machine)."""
+    import grpc
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+    deadline = time.monotonic() + timeout_s
+    with grpc.insecure_channel(target) as channel:
+        stub = health_pb2_grpc.HealthStub(channel)
+        while True:
+            status = stub.Check(health_pb2.HealthCheckRequest(), timeout=5).status
+            if status == health_pb2.HealthCheckResponse.SERVING:
+                return
+            assert time.monotonic() < deadline, f"the service at {target} was not ready in {timeout_s} s"
+            time.sleep(0.2)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -64,6 +80,7 @@ def service_target():
     try:
         with GraspClient(StreamSettings(target=target, connect_timeout_s=START_TIMEOUT_S)) as client:
             client.wait_ready()
+        _wait_serving(target, START_TIMEOUT_S)
         yield target
     finally:
         proc.terminate()
