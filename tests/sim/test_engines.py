@@ -28,7 +28,11 @@ def local_dataset(tmp_path_factory):
 @pytest.fixture(scope="module")
 def ray_instance():
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install '.[cluster]')")
-    ray.init(num_cpus=1, log_to_driver=False, include_dashboard=False)
+    try:
+        ray.init(num_cpus=1, log_to_driver=False, include_dashboard=False)
+    except Exception:  # Ray raises a bare Exception when its node times out starting up: once more
+        ray.shutdown()
+        ray.init(num_cpus=1, log_to_driver=False, include_dashboard=False)
     yield ray
     ray.shutdown()
 
