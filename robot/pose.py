@@ -195,6 +195,17 @@ def _depth_m(depth: np.ndarray, camera: CameraSpec, pixels: np.ndarray) -> np.nd
     return out
 
 
+def _surface_points(
+    depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, pixels: np.ndarray
+) -> np.ndarray:
+    """The points (M, 3) in base that the valid depth shows at ``pixels`` (N, 2); invalid pixels are dropped."""
+    z = _depth_m(depth, camera, pixels)
+    ok = np.isfinite(z)
+    if not ok.any():
+        return np.zeros((0, 3))
+    return apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])
+
+
 def held_width(
     rect: np.ndarray,
     depth: np.ndarray,
@@ -210,11 +221,7 @@ def held_width(
     u, v = _image_axes(theta)
     t = np.linspace(-0.5, 0.5, max(2, math.ceil(w) + 1))
     pixels = np.concatenate([np.array([cx, cy]) + f * h * v + t[:, None] * w * u for f in JAW_LINES])
-    z = _depth_m(depth, camera, pixels)
-    ok = np.isfinite(z)
-    if not ok.any():
-        return 0.0
-    points = apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])
+    points = _surface_points(depth, camera, base_from_camera, pixels)
     points = points[points[:, 2] >= tip_z]
     if not len(points):
         return 0.0
@@ -244,10 +251,8 @@ def landing_height(
     tops = []
     for side in (-1.0, 1.0):
         pixels = np.concatenate([np.array([cx, cy]) + f * h * v + side * t[:, None] * u for f in JAW_LINES])
-        z = _depth_m(depth, camera, pixels)
-        ok = np.isfinite(z)
-        if ok.any():
-            points = apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])
+        points = _surface_points(depth, camera, base_from_camera, pixels)
+        if len(points):
             tops.append(float(np.percentile(points[:, 2], LANDING_PERCENTILE)))
     return max(tops) if tops else None
 

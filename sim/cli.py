@@ -136,9 +136,10 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--closed-gap",
         type=float,
-        default=0.0,
+        default=None,
         metavar="M",
-        help="gap the fingers close to, in metres (default 0: fully closed; the simulated cell's Baxter: 0.016)",
+        help="gap the fingers close to, in metres (default: the simulated gripper's, fully closed; the simulated "
+        "cell's Baxter: 0.016)",
     )
     g.add_argument(
         "--tip-clearance",
@@ -146,7 +147,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="M",
         help="the fingertips' lowest height above the table, in metres (default: the simulated gripper's, "
-        "sim.gripper.TIP_CLEARANCE; the simulated cell's Baxter: 0.006)",
+        "sim.gripper.SIM_FINGERS; the simulated cell's Baxter: 0.006)",
     )
     g.add_argument(
         "--engine",
@@ -208,8 +209,7 @@ def _generate(args: argparse.Namespace) -> int:
         n_random=args.random,
         camera_height=args.camera_height,
         tool_fraction=args.tools,
-        closed_gap=args.closed_gap,
-        **({} if args.tip_clearance is None else {"tip_clearance": args.tip_clearance}),
+        **{k: v for k in ("closed_gap", "tip_clearance") if (v := getattr(args, k)) is not None},
         **_scene_fields(args),
     )
     try:

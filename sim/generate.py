@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from sim.defaults import CAMERA_HEIGHT_RANGE, DEFAULT_ANTIPODAL, DEFAULT_RANDOM, TRAIN_OBJECTS
 from sim.engines import default_workers, imap_unordered
-from sim.gripper import TIP_CLEARANCE, Fingers
+from sim.gripper import SIM_FINGERS, Fingers
 from sim.labels import LABEL_JAW_PX, encode_cornell, label_scene, sample_stem, write_files
 from sim.objects import check_training_objects, parse_objects
 from sim.randomise import DrawOptions
@@ -60,8 +60,8 @@ class GenerateConfig:
     camera_height: tuple[float, float] = CAMERA_HEIGHT_RANGE  # m, randomised scenes
     tool_fraction: float = 0.0  # probability that an object is a procedural tool (sim.tools)
     tool_classes: tuple[str, ...] = TOOL_CLASSES
-    closed_gap: float = 0.0  # m, the gap the fingers close to (sim.gripper.Fingers)
-    tip_clearance: float = TIP_CLEARANCE  # m, the fingertips' lowest height above the table
+    closed_gap: float = SIM_FINGERS.closed_gap  # m, the gap the fingers close to (sim.gripper.Fingers)
+    tip_clearance: float = SIM_FINGERS.tip_clearance  # m, the fingertips' lowest height above the table
 
     def fingers(self) -> Fingers:
         return Fingers(self.closed_gap, self.tip_clearance)

@@ -89,7 +89,7 @@ class GraspPose:
     yaw: float
     width: float
     approach_z: float
-    closed_gap: float = 0.0
+    closed_gap: float = SIM_FINGERS.closed_gap
 
     @property
     def opening(self) -> float:
