@@ -113,6 +113,10 @@ class GripperSpec(_Strict):
             raise ValueError("gripper max_opening must exceed min_opening")
         return self
 
+    def open_width(self, opening_m: float) -> float:
+        """The gap (m) the fingers open to before descending on a grasp ``opening_m`` wide: margin added, in range."""
+        return float(np.clip(opening_m + self.margin, self.min_opening, self.max_opening))
+
     def percent(self, opening_m: float) -> float:
         """Opening (m) -> Baxter gripper position (0 closed ... 100 open), clipped."""
         frac = (opening_m - self.min_opening) / (self.max_opening - self.min_opening)

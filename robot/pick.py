@@ -62,7 +62,7 @@ def plan_pick(backend: BaxterBackend, pose: GripperPose, calib: Calibration) -> 
         if sol is None:
             raise PickError("no IK solution for the hand-over pose")
         joints["handover"] = sol
-    return PickPlan(pose, joints, calib.gripper.percent(pose.opening + calib.gripper.margin))
+    return PickPlan(pose, joints, calib.gripper.percent(calib.gripper.open_width(pose.opening)))
 
 
 def execute_pick(

@@ -299,7 +299,7 @@ def grasp_to_pose(
     held = landing = None
     if depth is not None:
         held = held_width(r, depth, calib.camera, base_from_camera, tip_z, closing_xy)
-        inner = min(opening + grip.margin, grip.max_opening) / 2  # the fingers' inner faces, opened
+        inner = grip.open_width(opening) / 2  # the opened fingers' inner faces
         reach = (inner, inner + grip.finger_thickness)
         landing = landing_height(r, depth, calib.camera, base_from_camera, reach, opening)
     return GripperPose(
