@@ -146,6 +146,8 @@ class PickSpec(_Strict):
     lift_height: float = Field(default=DEFAULT_LIFT_HEIGHT_M, gt=0)
     handover: TransformSpec | None = None
     max_age_s: float = Field(default=DEFAULT_MAX_AGE_S, gt=0)
+    # picks made on fresh frames while the gripper holds nothing after the lift (robot.pipeline.pick_until_held)
+    attempts: int = Field(default=1, ge=1)
 
 
 class CheckPoint(_Strict):

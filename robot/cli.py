@@ -16,6 +16,7 @@ import json
 import logging
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -25,12 +26,13 @@ from grasp.objects import RULES
 from robot.backends.base import BaxterBackend, RobotError, RobotUnavailable
 from robot.calibration import Calibration, CalibrationError, load_calibration
 from robot.commands import SYNONYMS, UnknownToolError, parse_command
+from robot.detections import GraspCandidates
 from robot.pick import PickError
-from robot.pipeline import Refused, attempt_pick
+from robot.pipeline import Refused, attempt_pick, pick_until_held
 from robot.pose import backproject_plane, project
 from robot.selection import SelectionRule, object_request_rule
 from robot.settings import RobotSettings
-from robot.sources import FrameSource, RosTopicSource, open_source
+from robot.sources import CapturedFrame, FrameSource, RosTopicSource, open_source
 from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable
 from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
 from sim.objects import ID_POOLS
@@ -58,6 +60,13 @@ def _floats(text: str, n: int) -> tuple[float, ...]:
     if len(vals) != n:
         raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
     return vals
+
+
+def _positive(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text}: must be 1 or more")
+    return n
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,6 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="--sim: held-out random_urdfs 900-999 (reported figures), validation 800-899 "
                       "(for choosing settings), or a cube")
     pick.add_argument("--plan-only", action="store_true", help="stop after IK: no motion")
+    pick.add_argument(
+        "--attempts", type=_positive, help="picks on fresh frames while the gripper holds nothing after the lift "
+        "(default: the calibration's pick.attempts)",
+    )
     pick.add_argument(
         "--absent",
         type=float,
@@ -217,7 +230,10 @@ def _sim_picks(
     if not wanted:
         from robot.simulated.picks import SimRunConfig, run_sim_picks
 
-        run = SimRunConfig(trials=args.trials, seed=args.seed, use_depth=s.use_depth, objects=args.objects)
+        run = SimRunConfig(
+            trials=args.trials, seed=args.seed, use_depth=s.use_depth, attempts=calib.pick.attempts,
+            objects=args.objects,
+        )
         return run_sim_picks(calib, client.detect, run, rule)
     from robot.simulated.tools import ToolRunConfig, UnknownSimTool, run_tool_picks
 
@@ -225,6 +241,7 @@ def _sim_picks(
         trials=args.trials,
         seed=args.seed,
         use_depth=s.use_depth,
+        attempts=calib.pick.attempts,
         wanted=wanted,
         start=args.scene_start,
         absent=args.absent,
@@ -253,6 +270,8 @@ def _with_frame_scale(s: RobotSettings, calib: Calibration) -> RobotSettings:
 
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
+    if args.attempts:
+        calib = calib.model_copy(update={"pick": calib.pick.model_copy(update={"attempts": args.attempts})})
     s = _with_frame_scale(s, calib)
     wanted = _requested_object(args)
     label = wanted or s.label
@@ -273,18 +292,49 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
         robot = connect_backend(s, calib.pick.limb)
         try:
             with _source(s, calib, robot) as source:
-                frame = source.read()
-                if frame is None:
-                    raise Refused("the camera gave no frame")
-                det = client.detect(frame)
-            if wanted and not det.found:
-                raise Refused(f"no {wanted} on the table (the service did not detect one in frame {det.frame_id})")
-            attempt = attempt_pick(robot, det, frame, calib, rule, s.use_depth, plan_only=args.plan_only)
-            attempt.raise_if_stopped()
-            print(json.dumps(attempt.to_json()))
+                attempts = pick_until_held(
+                    robot,
+                    _looks(source, client, wanted),
+                    calib,
+                    rule,
+                    s.use_depth,
+                    calib.pick.attempts,
+                    plan_only=args.plan_only,
+                )
+            for a in attempts:
+                if a.done:
+                    print(json.dumps(a.to_json()))
+            if len(attempts) > 1 and not attempts[-1].done:  # the arm moved: a failed pick, not a refusal
+                raise PickError(f"nothing held after {len(attempts) - 1} attempts; then {attempts[-1].reason}")
+            attempts[-1].raise_if_stopped()
         finally:
             robot.close()
     return EXIT_OK
+
+
+def _looks(
+    source: FrameSource, client: GraspClient, wanted: str | None
+) -> Callable[[], tuple[GraspCandidates, CapturedFrame] | None]:
+    """``look()`` for :func:`robot.pipeline.pick_until_held` on the real cell: a frame and the service's answer.
+    The first look refuses when the camera gives nothing or the requested tool is not found; a retry just stops."""
+    looked: list[int] = []
+
+    def look() -> tuple[GraspCandidates, CapturedFrame] | None:
+        first = not looked
+        looked.append(1)
+        frame = source.read()
+        if frame is None:
+            if first:
+                raise Refused("the camera gave no frame")
+            return None
+        det = client.detect(frame)
+        if wanted and not det.found:
+            if first:
+                raise Refused(f"no {wanted} on the table (the service did not detect one in frame {det.frame_id})")
+            return None
+        return det, frame
+
+    return look
 
 
 def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:

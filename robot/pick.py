@@ -36,11 +36,12 @@ class PickPlan:
 @dataclass
 class PickReport:
     steps: list[dict] = field(default_factory=list)
-    holding: bool = False
+    holding: bool = False  # the fingers stopped on something when they closed
+    held_after_lift: bool = False  # ... and still did at the lift pose
     ok: bool = False
 
     def to_json(self) -> dict:
-        return {"ok": self.ok, "holding": self.holding, "steps": self.steps}
+        return {"ok": self.ok, "holding": self.holding, "held_after_lift": self.held_after_lift, "steps": self.steps}
 
 
 def plan_pick(backend: BaxterBackend, pose: GripperPose, calib: Calibration) -> PickPlan:
@@ -63,6 +64,12 @@ def plan_pick(backend: BaxterBackend, pose: GripperPose, calib: Calibration) -> 
             raise PickError("no IK solution for the hand-over pose")
         joints["handover"] = sol
     return PickPlan(pose, joints, calib.gripper.percent(calib.gripper.open_width(pose.opening)))
+
+
+def _holding(backend: BaxterBackend) -> bool:
+    """The gripper says it holds something: gripping, or its fingers stopped short of closed."""
+    st = backend.state()
+    return st.gripping or st.gripper_position > HOLD_MIN_PERCENT
 
 
 def execute_pick(
@@ -94,9 +101,9 @@ def execute_pick(
     step("open", backend.gripper_go, plan.open_percent)
     step("descend", backend.move_to_joints, plan.joints["grasp"], move_timeout_s)
     step("close", backend.gripper_close)
-    st = backend.state()
-    report.holding = st.gripping or st.gripper_position > HOLD_MIN_PERCENT
+    report.holding = _holding(backend)
     step("lift", backend.move_to_joints, plan.joints["lift"], move_timeout_s)
+    report.held_after_lift = _holding(backend)
     if "handover" in plan.joints:
         step("handover", backend.move_to_joints, plan.joints["handover"], move_timeout_s)
         step("release", backend.gripper_open)

@@ -7,17 +7,22 @@ the rule's next grasp, so one infeasible grasp does not refuse a pick another gr
 every IK (:func:`robot.pick.plan_pick`) -> **execute** (:func:`robot.pick.execute_pick`).
 
 :func:`attempt_pick` runs the steps and returns a :class:`PickAttempt` saying where it stopped; nothing
-before ``execute`` moves the arm.  The CLI turns a stop into its exit code (:func:`PickAttempt.raise_if_stopped`),
+before ``execute`` moves the arm.  :func:`pick_until_held` repeats it on fresh frames (``pick.attempts``) while
+the gripper reports nothing held after the lift, skipping a grasp that already failed (:data:`SAME_GRASP_M`).
+The CLI turns a stop into its exit code (:func:`PickAttempt.raise_if_stopped`),
 the simulated runs into their per-trial records.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
-from robot.backends.base import BaxterBackend
+import numpy as np
+
+from robot.backends.base import MOVE_TIMEOUT_S, BaxterBackend
 from robot.calibration import Calibration, CalibrationError
 from robot.detections import GraspCandidates
 from robot.pick import PickError, PickPlan, PickReport, execute_pick, plan_pick
@@ -26,9 +31,13 @@ from robot.safety import SafetyError, check_age, check_pose
 from robot.selection import Selected, SelectionRule, rank_grasps
 from robot.sources import CapturedFrame
 
-__all__ = ["Refused", "PickAttempt", "attempt_pick", "STOPS_BEFORE_MOTION", "STOPS_IN_MOTION"]
+__all__ = ["Refused", "PickAttempt", "attempt_pick", "pick_until_held", "STOPS_BEFORE_MOTION", "STOPS_IN_MOTION"]
 
 LOG = logging.getLogger(__name__)
+# A grasp this close to one that already failed on this pick is the same grasp: a fingertip's width and a
+# quarter of the yaw a 10 mm offset at the end of a 40 mm jaw makes (the next attempt tries another grasp).
+SAME_GRASP_M = 0.01
+SAME_GRASP_RAD = math.radians(15.0)
 
 # Where an attempt stopped (the simulated runs' record outcomes)
 NO_GRASP = "no_grasp"  # nothing qualified under the selection rule
@@ -64,6 +73,11 @@ class PickAttempt:
         """The pipeline ran to its end (executed, or planned with ``plan_only``)."""
         return self.stage in (PLANNED, EXECUTED)
 
+    @property
+    def failed_to_hold(self) -> bool:
+        """The whole sequence ran but the gripper reported nothing held after the lift: worth another try."""
+        return self.stage == EXECUTED and self.report is not None and not self.report.held_after_lift
+
     def raise_if_stopped(self) -> None:
         """:class:`Refused` for a stop before any motion was planned, :class:`PickError` for a failed pick."""
         if self.stage in STOPS_BEFORE_MOTION:
@@ -79,7 +93,16 @@ class PickAttempt:
         return {"pose": self.pose.to_json(), "pick": self.report.to_json(), "moved": True}
 
 
-def _locate(sel: Selected, frame: CapturedFrame, calib: Calibration, use_depth: bool) -> PickAttempt:
+def _same_grasp(pose: GripperPose, failed: GripperPose) -> bool:
+    """Within :data:`SAME_GRASP_M` and :data:`SAME_GRASP_RAD` (jaw yaw modulo 180 degrees) of a failed grasp."""
+    dyaw = abs((pose.yaw - failed.yaw + math.pi / 2) % math.pi - math.pi / 2)
+    near = float(np.linalg.norm(np.asarray(pose.position[:2]) - np.asarray(failed.position[:2])))
+    return near < SAME_GRASP_M and dyaw < SAME_GRASP_RAD
+
+
+def _locate(
+    sel: Selected, frame: CapturedFrame, calib: Calibration, use_depth: bool, failed: Sequence[GripperPose] = ()
+) -> PickAttempt:
     """The gripper pose of one grasp and its safety check: stage ``LOCATED``, or where it stopped and why."""
     stage, pose = POSE_ERROR, None
     try:
@@ -95,6 +118,8 @@ def _locate(sel: Selected, frame: CapturedFrame, calib: Calibration, use_depth: 
         check_pose(pose, calib)
     except (SafetyError, PoseError, CalibrationError) as e:
         return PickAttempt(stage, str(e), sel, pose)
+    if any(_same_grasp(pose, f) for f in failed):
+        return PickAttempt(REFUSED, "the same grasp already failed on this pick", sel, pose)
     return PickAttempt(LOCATED, "", sel, pose)
 
 
@@ -107,9 +132,11 @@ def attempt_pick(
     use_depth: bool = True,
     plan_only: bool = False,
     on_step: Callable[[str], None] | None = None,
+    failed: Sequence[GripperPose] = (),
 ) -> PickAttempt:
     """Select, locate, check, plan and (unless ``plan_only``) execute one pick from ``det``, the service's
-    answer to ``frame``; ``on_step(name)`` is called after each executed step (see :func:`execute_pick`)."""
+    answer to ``frame``; ``on_step(name)`` is called after each executed step (see :func:`execute_pick`);
+    a grasp at one of the ``failed`` poses of this pick's earlier attempts is passed over."""
     candidates = rank_grasps(det, rule)
     if not candidates:
         return PickAttempt(NO_GRASP, f"no grasp qualifies in frame {det.frame_id} ({len(det)} candidates)")
@@ -119,7 +146,7 @@ def attempt_pick(
         return PickAttempt(REFUSED, str(e), candidates[0])
     first: PickAttempt | None = None
     for sel in candidates:  # the rule's choice, else its best runner-up the gripper and workspace allow
-        located = _locate(sel, frame, calib, use_depth)
+        located = _locate(sel, frame, calib, use_depth, failed)
         if located.stage == LOCATED:
             break
         first = first or located
@@ -142,3 +169,45 @@ def attempt_pick(
     except PickError as e:
         return PickAttempt(MOTION_FAILED, str(e), sel, pose, plan)
     return PickAttempt(EXECUTED, "", sel, pose, plan, report)
+
+
+def pick_until_held(
+    robot: BaxterBackend,
+    look: Callable[[], tuple[GraspCandidates, CapturedFrame] | None],
+    calib: Calibration,
+    rule: SelectionRule,
+    use_depth: bool = True,
+    attempts: int = 1,
+    on_step: Callable[[str], None] | None = None,
+    on_attempt: Callable[[PickAttempt], None] | None = None,
+    plan_only: bool = False,
+) -> list[PickAttempt]:
+    """Up to ``attempts`` picks, each on the answer to a fresh frame, while the gripper holds nothing after the lift.
+
+    ``look() -> (det, frame)`` captures a frame and asks the service (``None``: stop, e.g. the object is gone);
+    ``on_attempt(attempt)`` sees each attempt before the next one moves anything.  Between attempts the gripper
+    opens and the arm goes back to the joints it started from, where the camera saw the table.  Only the
+    gripper's own state decides a retry, as on the real robot.  Returns the attempts made, in order (at least
+    one unless the first ``look()`` gives ``None``).
+    """
+    start = robot.state().joints
+    done: list[PickAttempt] = []
+    for k in range(attempts):
+        if k:
+            robot.gripper_open()
+            if start and not robot.move_to_joints(start, MOVE_TIMEOUT_S):
+                LOG.warning("could not return to the start pose: no further attempt")
+                break
+        seen = look()
+        if seen is None:
+            break
+        det, frame = seen
+        failed = [a.pose for a in done if a.failed_to_hold]
+        attempt = attempt_pick(robot, det, frame, calib, rule, use_depth, plan_only, on_step, failed)
+        done.append(attempt)
+        if on_attempt is not None:
+            on_attempt(attempt)
+        if not attempt.failed_to_hold:
+            break
+        LOG.info("attempt %d of %d: nothing held after the lift", k + 1, attempts)
+    return done

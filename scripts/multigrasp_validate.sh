@@ -2,7 +2,8 @@
 # A candidate model set in the simulated cell on validation data only (where a model is chosen; the figures keep
 # the held-out scenes and objects): the six tools on validation tool scenes (seeds 1-2 x 30 trials from scene 50000,
 # two services side by side) and random_urdfs 800-899 (seeds 100-101 x 30).  About 15 min on 2 cores.
-# Usage: bash scripts/multigrasp_validate.sh MODELS OUT     (MODELS: a models folder; writes OUT/tools/, OUT/objects-sS.json)
+# Usage: bash scripts/multigrasp_validate.sh MODELS OUT     (MODELS: a models folder; writes OUT/tools/, OUT/objects-sS.json;
+# ATTEMPTS=N for robot pick --attempts)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -18,7 +19,8 @@ wait $a
 svc=$!
 trap 'kill $svc 2>/dev/null || true' EXIT
 for s in 100 101; do
-  "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml --service 127.0.0.1:50313 \
+  "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} \
+      --service 127.0.0.1:50313 \
       --objects validation --trials 30 --seed "$s" --report "$out/objects-s$s.json" > /dev/null
 done
 "$PY" - "$out" <<'PY'
@@ -31,7 +33,9 @@ print(json.dumps({
     "tools_delivered": {t: v["present_outcomes"].get("delivered", 0) for t, v in tools.items()},
     "tools_present": sum(v["present_trials"] for v in tools.values()),
     "absent_moved": sum(v["absent_moved"] for v in tools.values()),
+    "tools_delivered_first_attempt": {t: v["first_attempt_delivered"] for t, v in tools.items()},
     "objects_lifted": sum(rec["outcome"] == "lifted" for r in objects for rec in r["records"]),
+    "objects_lifted_first_attempt": sum(r.get("first_attempt_successes", 0) for r in objects),
     "objects_trials": sum(r["trials"] for r in objects),
 }, indent=1))
 PY

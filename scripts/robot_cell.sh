@@ -4,7 +4,7 @@
 # its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in docs/figures/robot-cell/
 # and docs/figures/robot-pick-sim.json.
 # Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory; SETS="name:models-folder ..." for other
-# model sets, SUMMARY=file for the summary's path)
+# model sets, SUMMARY=file for the summary's path, ATTEMPTS=N for robot pick --attempts)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -22,7 +22,8 @@ for set in $SETS; do
   svc=$!
   trap 'kill $svc 2>/dev/null || true' EXIT
   for s in "${seeds[@]}"; do
-    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml --service 127.0.0.1:50991 \
+    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} \
+        --service 127.0.0.1:50991 \
         --trials "$TRIALS" --seed "$s" --report "runs/robot-cell/$name-s$s.json" > /dev/null
   done
   kill $svc; wait $svc 2>/dev/null || true
@@ -39,7 +40,9 @@ for name in names:
     rates = [r["success_rate"] for r in reports]
     out[name] = {"model_version": reports[0]["model_version"], "trials_per_seed": reports[0]["trials"],
                  "per_seed": rates, "mean": statistics.mean(rates), "stdev": statistics.stdev(rates),
-                 "outcomes": dict(sum((Counter(r["outcomes"]) for r in reports), Counter()))}
+                 "outcomes": dict(sum((Counter(r["outcomes"]) for r in reports), Counter())),
+                 "attempts": reports[0].get("attempts", 1),
+                 "first_attempt_per_seed": [r.get("first_attempt_success_rate") for r in reports]}
     print(name, f"{out[name]['mean']:.3f} ± {out[name]['stdev']:.3f}", rates, out[name]["outcomes"])
 summary.write_text(json.dumps(out, indent=1) + "\n")
 Path("docs/figures/robot-cell").mkdir(exist_ok=True)

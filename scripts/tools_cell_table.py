@@ -39,6 +39,11 @@ def summarise(folder: Path) -> dict:
             "present_outcomes": dict(present),
             "absent_trials": sum(r["absent_trials"] for r in reports),
             "absent_moved": sum(r["absent_moved"] for r in reports),
+            # picks made while the gripper held nothing after the lift (robot pick --attempts); older reports: 1
+            "attempts": max(r.get("attempts", 1) for r in reports),
+            "first_attempt_delivered": sum(r.get("first_attempt_delivered", 0) for r in reports)
+            if all("first_attempt_delivered" in r for r in reports)
+            else None,
             "model_versions": sorted({f"multi@{r['model_version']}" for r in reports}),
         }
     return out

@@ -11,11 +11,19 @@ import numpy as np
 
 from robot.calibration import Calibration
 from robot.detections import GraspCandidates
-from robot.pipeline import EXECUTED, NO_GRASP, attempt_pick
+from robot.pipeline import EXECUTED, NO_GRASP, PickAttempt, pick_until_held
 from robot.selection import SelectionRule
 from robot.simulated.baxter import SimBaxter
-from robot.simulated.trials import LIFT_SUCCESS_FRACTION, RunConfig, TimedService, count_outcomes, run_summary
-from robot.simulated.world import SimWorld
+from robot.simulated.trials import (
+    LIFT_SUCCESS_FRACTION,
+    RunConfig,
+    TimedService,
+    count_outcomes,
+    retry_looks,
+    run_summary,
+    trial_record,
+)
+from robot.simulated.world import SimObject, SimWorld
 from robot.sources import CallableSource, CapturedFrame
 from robot.streaming import ServiceUnavailable
 from sim.objects import EVAL_IDS, ID_POOLS
@@ -24,6 +32,7 @@ __all__ = ["SimRunConfig", "run_sim_picks"]
 
 LOG = logging.getLogger(__name__)
 CUBE_URDF = "cube_small.urdf"
+LIFTED = "lifted"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,34 +80,66 @@ def run_sim_picks(
                 records.append(rec)
                 continue
             rec["candidates"] = len(det)
-            attempt = attempt_pick(robot, det, frame, calib, rule, cfg.use_depth)
-            if attempt.selected is not None:
-                rec["score"] = round(attempt.selected.score, 4)
-            if attempt.pose is not None:
-                rec["opening_m"] = round(attempt.pose.opening, 4)
-            if attempt.stage == NO_GRASP:
-                rec["outcome"] = NO_GRASP
-            elif attempt.stage == EXECUTED:
-                gain = world.object_height_gain(obj)
-                rec["lifted_m"] = round(gain, 4)
-                rec["success"] = bool(gain > LIFT_SUCCESS_FRACTION * calib.pick.lift_height)
-                holding = attempt.report is not None and attempt.report.holding
-                rec["outcome"] = "lifted" if rec["success"] else ("dropped" if holding else "missed")
-            else:
-                rec["outcome"], rec["reason"] = attempt.stage, attempt.reason
+            rec.update(_pick(world, robot, obj, retry_looks(det, frame, source, service), calib, rule, cfg))
             rec["seconds"] = round(time.monotonic() - t0, 2)
             LOG.info("trial %d: %s", i, rec)
             records.append(rec)
         successes = sum(r["success"] for r in records)
+        first = sum(r.get("first_outcome") == LIFTED for r in records)
         return {
             "trials": len(records),
             "successes": successes,
             "success_rate": round(successes / max(1, len(records)), 4),
+            "first_attempt_successes": first,
+            "first_attempt_success_rate": round(first / max(1, len(records)), 4),
             "outcomes": count_outcomes(records),
             "objects": "cube_small"
             if cfg.objects == "cubes"
             else f"random_urdfs {pool.start}-{pool.stop - 1} ({cfg.objects})",
-            **run_summary(records, service, cfg.use_depth, cfg.seed),
+            **run_summary(records, service, cfg),
         }
     finally:
         world.close()
+
+
+def _pick(
+    world: SimWorld,
+    robot: SimBaxter,
+    obj: SimObject,
+    look: Callable[[], tuple[GraspCandidates, CapturedFrame] | None],
+    calib: Calibration,
+    rule: SelectionRule,
+    cfg: SimRunConfig,
+) -> dict:
+    """Picks through the pipeline (up to ``cfg.attempts``); the object's height after each decides its outcome."""
+    tries: list[dict] = []
+    attempts = pick_until_held(
+        robot,
+        look,
+        calib,
+        rule,
+        cfg.use_depth,
+        cfg.attempts,
+        on_attempt=lambda a: tries.append(_attempt_outcome(a, world, obj, calib.pick.lift_height)),
+    )
+    return trial_record(attempts, tries)
+
+
+def _attempt_outcome(attempt: PickAttempt, world: SimWorld, obj: SimObject, lift_height: float) -> dict:
+    """One attempt's record: its grasp, and where it stopped or what the object did (lifted, dropped, missed)."""
+    out: dict = {"success": False}
+    if attempt.selected is not None:
+        out["score"] = round(attempt.selected.score, 4)
+    if attempt.pose is not None:
+        out["opening_m"] = round(attempt.pose.opening, 4)
+    if attempt.stage == EXECUTED:
+        gain = world.object_height_gain(obj)
+        out["lifted_m"] = round(gain, 4)
+        out["success"] = bool(gain > LIFT_SUCCESS_FRACTION * lift_height)
+        holding = attempt.report is not None and attempt.report.holding
+        out["outcome"] = LIFTED if out["success"] else ("dropped" if holding else "missed")
+    elif attempt.stage == NO_GRASP:
+        out["outcome"] = NO_GRASP
+    else:
+        out["outcome"], out["reason"] = attempt.stage, attempt.reason
+    return out

@@ -29,10 +29,18 @@ import numpy as np
 
 from robot.calibration import Calibration, TransformSpec
 from robot.detections import GraspCandidates
-from robot.pipeline import NO_GRASP, PickAttempt, attempt_pick
+from robot.pipeline import NO_GRASP, PickAttempt, pick_until_held
 from robot.selection import SelectionRule, object_request_rule
 from robot.simulated.baxter import SimBaxter
-from robot.simulated.trials import LIFT_SUCCESS_FRACTION, RunConfig, TimedService, count_outcomes, run_summary
+from robot.simulated.trials import (
+    LIFT_SUCCESS_FRACTION,
+    RunConfig,
+    TimedService,
+    count_outcomes,
+    retry_looks,
+    run_summary,
+    trial_record,
+)
 from robot.simulated.world import SimObject, SimWorld, stdout_to_stderr
 from robot.sources import CallableSource, CapturedFrame
 from robot.streaming import ServiceUnavailable
@@ -181,10 +189,24 @@ def _summary(records: list[dict], cfg: ToolRunConfig, service: TimedService) -> 
         "absent_trials": len(absent),
         "absent_warned_rate": rate(absent, NOT_FOUND),
         "absent_moved": sum(r["moved"] for r in absent),
+        "first_attempt_delivered": sum(r.get("first_outcome") == DELIVERED for r in present),
         "outcomes": count_outcomes(records),
         "scenes": f"sim.tool_scenes heldout {cfg.start}+ (distractors random_urdfs 000-899)",
-        **run_summary(records, service, cfg.use_depth, cfg.seed),
+        **run_summary(records, service, cfg),
     }
+
+
+def _found(
+    det: GraspCandidates, frame: CapturedFrame, source: CallableSource, service: TimedService
+) -> Callable[[], tuple[GraspCandidates, CapturedFrame] | None]:
+    """The trial's answer, then per retry a fresh frame's answer while the service still finds the tool."""
+    look = retry_looks(det, frame, source, service)
+
+    def found() -> tuple[GraspCandidates, CapturedFrame] | None:
+        seen = look()
+        return seen if seen is not None and seen[0].found else None
+
+    return found
 
 
 def run_tool_picks(
@@ -247,7 +269,7 @@ def run_tool_picks(
                 rec["outcome"], rec["warning"] = NOT_FOUND, f"no {cfg.wanted} on the table"
                 warn(f"trial {i}: {rec['warning']} (the service did not detect one); not moving")
             else:
-                rec.update(_fetch(world, robot, calib, det, frame, rule, cfg, placed))
+                rec.update(_fetch(world, robot, calib, _found(det, frame, source, service), rule, cfg, placed))
             rec["moved"] = robot.motions != motions
             rec["seconds"] = round(time.monotonic() - t0, 2)
             LOG.info("trial %d: %s", i, rec)
@@ -262,24 +284,42 @@ def _fetch(
     world: SimWorld,
     robot: SimBaxter,
     calib: Calibration,
-    det: GraspCandidates,
-    frame: CapturedFrame,
+    look: Callable[[], tuple[GraspCandidates, CapturedFrame] | None],
     rule: SelectionRule,
     cfg: ToolRunConfig,
     placed: list[PlacedObject],
 ) -> dict:
-    """One pass through the pick pipeline; what was held at the hand-over pose decides the outcome."""
+    """Picks through the pipeline (up to ``cfg.attempts``); what was held at the hand-over pose decides the outcome."""
     lift = calib.pick.lift_height
     held: list[PlacedObject] = []
     at_lift: list[PlacedObject] = []
+    tries: list[dict] = []
 
-    def look(step: str) -> None:
+    def watch(step: str) -> None:
         if step == "lift":
             at_lift.extend(_held(world, placed, lift))
         elif step == "handover":
             held.extend(_held(world, placed, lift))
 
-    attempt = attempt_pick(robot, det, frame, calib, rule, cfg.use_depth, on_step=look)
+    def judge(attempt: PickAttempt) -> None:
+        tries.append(_fetch_outcome(attempt, world, placed, held, at_lift, cfg.wanted, lift))
+        held.clear()
+        at_lift.clear()
+
+    attempts = pick_until_held(robot, look, calib, rule, cfg.use_depth, cfg.attempts, on_step=watch, on_attempt=judge)
+    return trial_record(attempts, tries)
+
+
+def _fetch_outcome(
+    attempt: PickAttempt,
+    world: SimWorld,
+    placed: list[PlacedObject],
+    held: list[PlacedObject],
+    at_lift: list[PlacedObject],
+    wanted: str,
+    lift: float,
+) -> dict:
+    """One attempt's record: delivered, the wrong object, or nothing (``stage`` says where it stopped)."""
     if attempt.stage == NO_GRASP:
         return {"outcome": NOTHING, "stage": NO_GRASP}
     out = _attempt_record(attempt)
@@ -288,11 +328,11 @@ def _fetch(
     else:
         stage = attempt.stage
         if not held:
-            held.extend(_held(world, placed, lift))
+            held = _held(world, placed, lift)
     names = [o.cls or o.name for o in held]
     out["lifted"] = names
     out["held_at_lift"] = [o.cls or o.name for o in at_lift]
-    if cfg.wanted in names:
+    if wanted in names:
         out["outcome"] = DELIVERED
     elif names:
         out["outcome"] = WRONG_OBJECT

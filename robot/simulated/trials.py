@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -9,9 +10,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot.detections import GraspCandidates
-from robot.sources import CapturedFrame
+from robot.pipeline import STOPS_BEFORE_MOTION, PickAttempt
+from robot.sources import CapturedFrame, FrameSource
+from robot.streaming import ServiceUnavailable
 
-__all__ = ["RunConfig", "TimedService", "count_outcomes", "run_summary", "LIFT_SUCCESS_FRACTION"]
+__all__ = [
+    "RunConfig",
+    "TimedService",
+    "count_outcomes",
+    "run_summary",
+    "retry_looks",
+    "trial_record",
+    "LIFT_SUCCESS_FRACTION",
+]
+
+LOG = logging.getLogger(__name__)
 
 LIFT_SUCCESS_FRACTION = 0.5  # lifted / held = raised by at least half the lift height
 MS_PER_S = 1000.0
@@ -19,11 +32,13 @@ MS_PER_S = 1000.0
 
 @dataclass(frozen=True, kw_only=True)
 class RunConfig:
-    """What every simulated run is given: ``trials``, the ``seed`` of its draws, depth images or the table plane."""
+    """What every simulated run is given: ``trials``, the ``seed`` of its draws, depth images or the table plane,
+    and the picks a trial may make (``attempts``: :func:`robot.pipeline.pick_until_held`)."""
 
     trials: int = 20
     seed: int = 0
     use_depth: bool = True
+    attempts: int = 1
 
 
 class TimedService:
@@ -43,6 +58,40 @@ class TimedService:
         return det
 
 
+def retry_looks(
+    det: GraspCandidates, frame: CapturedFrame, source: FrameSource, service: TimedService
+) -> Callable[[], tuple[GraspCandidates, CapturedFrame] | None]:
+    """``look()`` for :func:`robot.pipeline.pick_until_held`: the trial's first answer, then per retry a fresh
+    frame and the service's answer to it (``None``, no retry, when the service does not answer)."""
+    first: list[tuple[GraspCandidates, CapturedFrame]] = [(det, frame)]
+
+    def look() -> tuple[GraspCandidates, CapturedFrame] | None:
+        if first:
+            return first.pop()
+        fresh = source.read()
+        try:
+            return service(fresh), fresh
+        except ServiceUnavailable as e:
+            LOG.warning("no retry: %s", e)
+            return None
+
+    return look
+
+
+def trial_record(attempts: list[PickAttempt], tries: list[dict]) -> dict:
+    """One trial's record from its attempts and their records: the last attempt's, or, when the last one
+    stopped before any motion, the last one that moved the arm (its outcome is the trial's); ``first_outcome``
+    is the first attempt's, and ``attempts`` lists every record when there was more than one."""
+    final = next(
+        (t for a, t in zip(reversed(attempts), reversed(tries), strict=True) if a.stage not in STOPS_BEFORE_MOTION),
+        tries[-1],
+    )
+    rec = {**final, "first_outcome": tries[0]["outcome"]}
+    if len(tries) > 1:
+        rec["attempts"] = tries
+    return rec
+
+
 def count_outcomes(records: list[dict]) -> dict[str, int]:
     """Trials per ``outcome``, in the order outcomes first occur."""
     outcomes: dict[str, int] = {}
@@ -51,14 +100,16 @@ def count_outcomes(records: list[dict]) -> dict[str, int]:
     return outcomes
 
 
-def run_summary(records: list[dict], service: TimedService, depth: bool, seed: int) -> dict:
+def run_summary(records: list[dict], service: TimedService, cfg: RunConfig) -> dict:
     """The end of every run's JSON summary: model, settings, mean timings and the per-trial records."""
     ms = service.service_ms
     return {
         "model": service.model[0],
         "model_version": service.model[1],
-        "depth": depth,
-        "seed": seed,
+        "depth": cfg.use_depth,
+        "seed": cfg.seed,
+        "attempts": cfg.attempts,
+        "attempts_mean": round(float(np.mean([len(r.get("attempts", [r])) for r in records])), 3) if records else None,
         "service_ms_mean": round(float(np.mean(ms)), 1) if ms else None,
         "trial_s_mean": round(float(np.mean([r["seconds"] for r in records])), 2) if records else None,
         "records": records,

@@ -1,4 +1,4 @@
-"""robot.pipeline.attempt_pick on the dry-run backend: the rule's choice, or its runner-up the gripper can make."""
+"""robot.pipeline on the dry-run backend: the rule's choice, or its runner-up the gripper can make; the retries."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 
 from robot.backends.dryrun import DryRunBackend
 from robot.detections import GraspCandidates
-from robot.pipeline import NO_GRASP, PLANNED, REFUSED, attempt_pick
+from robot.pipeline import EXECUTED, NO_GRASP, PLANNED, REFUSED, attempt_pick, pick_until_held
 from robot.selection import SelectionRule
 from robot.sources import CapturedFrame
 
@@ -53,3 +53,51 @@ def test_stale_results_and_empty_selections_stop_before_anything(sim_calib):
     assert stale.stage == REFUSED and "stale grasp" in stale.reason
     none = attempt_pick(robot, _det([WIDE], [0.2]), _frame(), sim_calib, SelectionRule(min_score=0.5), False)
     assert none.stage == NO_GRASP and not robot.commands
+
+
+class _Holds(DryRunBackend):
+    """Fingers that stop on an object at 30 % when told to close (the dry run's own close to 0: nothing held)."""
+
+    def gripper_go(self, position: float, timeout_s: float = 5.0) -> None:
+        super().gripper_go(max(position, 30.0), timeout_s)
+
+
+def _same_answer(det: GraspCandidates):
+    looks: list[int] = []
+
+    def look():
+        looks.append(1)
+        return det, _frame()
+
+    return look, looks
+
+
+def test_a_pick_that_holds_nothing_is_retried_on_a_fresh_frame_with_another_grasp(sim_calib):
+    robot = DryRunBackend()
+    robot.gripper_calibrate()
+    robot.move_to_joints({n: 0.1 for n in robot.state().joints})  # the dry run's IK answers zeros: start elsewhere
+    start = dict(robot.state().joints)
+    robot.commands.clear()
+    look, looks = _same_answer(_det([WIDE, WIDE], [0.9, 0.6]))
+    attempts = pick_until_held(robot, look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    assert len(looks) == 3 and [a.stage for a in attempts] == [EXECUTED, EXECUTED, REFUSED]
+    assert [a.selected.index for a in attempts] == [0, 1, 0]  # the failed grasp is passed over, then both
+    assert attempts[0].failed_to_hold and "already failed" in attempts[2].reason
+    home = [c for c in robot.commands if c["op"] == "joint_command" and c["command"] == list(start.values())]
+    assert len(home) == 2  # back where the camera saw the table before each retry
+
+
+def test_a_held_object_ends_the_pick_and_one_attempt_is_the_default(sim_calib):
+    look, looks = _same_answer(_det([WIDE], [0.9]))
+    held = pick_until_held(_Holds(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    assert len(held) == 1 and held[0].report.held_after_lift and not held[0].failed_to_hold
+    look, looks = _same_answer(_det([WIDE], [0.9]))
+    once = pick_until_held(DryRunBackend(), look, sim_calib, SelectionRule(), use_depth=False)
+    assert len(looks) == 1 and once[0].failed_to_hold
+
+
+def test_no_retry_after_a_stop_before_motion_or_without_a_frame(sim_calib):
+    look, looks = _same_answer(_det([NARROW], [0.9]))
+    refused = pick_until_held(DryRunBackend(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    assert len(looks) == 1 and refused[0].stage == REFUSED
+    assert pick_until_held(DryRunBackend(), lambda: None, sim_calib, SelectionRule(), attempts=3) == []

@@ -79,6 +79,34 @@ def test_sim_pick_loop_with_an_oracle_service(capsys):
     assert all(r["outcome"] in outcomes for r in summary["records"])
 
 
+def test_a_missed_pick_is_retried_on_a_fresh_frame(capsys):
+    answers: list[int] = []
+
+    def beside_then_on(rgb: np.ndarray) -> list[tuple[float, ...]]:
+        """Every trial's first answer: the oracle's grasp moved its own width and a half along the jaws, off
+        the cube; every retry: the oracle's grasp."""
+        answers.append(1)
+        g = mask_grasp(rgb)
+        if len(answers) % 2 == 0 or not g:
+            return g
+        cx, cy, w, h, theta, score = g[0]
+        return [(cx + 1.5 * w * np.sin(theta), cy + 1.5 * w * np.cos(theta), w, h, theta, score)]
+
+    server, port = serve(FakeDetector(grasps=beside_then_on))
+    try:  # the table plane, not depth: the held-width check would refuse the grasp on air before any motion
+        argv = ["pick", "--sim", "--config", SIM_YAML, "--service", f"127.0.0.1:{port}", "--trials", "2",
+                "--objects", "cubes", "--seed", "3", "--no-depth", "--attempts", "2"]
+        assert main(argv) == EXIT_OK
+    finally:
+        server.stop(grace=None)
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["attempts"] == 2 and summary["first_attempt_successes"] == 0 and summary["successes"] == 2
+    for r in summary["records"]:
+        assert r["first_outcome"] == "missed" and r["outcome"] == "lifted", r
+        assert [a["outcome"] for a in r["attempts"]] == ["missed", "lifted"]
+    assert summary["attempts_mean"] == 2.0
+
+
 @pytest.mark.parametrize("pool,ids", [("validation", range(800, 900)), ("held-out", range(900, 1000))])
 def test_sim_picks_draw_objects_from_the_named_pool(capsys, pool, ids):
     servicer = FakeDetector(grasps=mask_grasp)
