@@ -305,7 +305,7 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
                 if a.done:
                     print(json.dumps(a.to_json()))
             if len(attempts) > 1 and not attempts[-1].done:  # the arm moved: a failed pick, not a refusal
-                raise PickError(f"nothing held after {len(attempts) - 1} attempts; then {attempts[-1].reason}")
+                raise PickError(f"nothing held after {len(attempts) - 1} attempt(s); then {attempts[-1].reason}")
             attempts[-1].raise_if_stopped()
         finally:
             robot.close()

@@ -187,12 +187,13 @@ def pick_until_held(
     ``look() -> (det, frame)`` captures a frame and asks the service (``None``: stop, e.g. the object is gone);
     ``on_attempt(attempt)`` sees each attempt before the next one moves anything.  Between attempts the gripper
     opens and the arm goes back to the joints it started from, where the camera saw the table.  Only the
-    gripper's own state decides a retry, as on the real robot.  Returns the attempts made, in order (at least
+    gripper's own state decides a retry, as on the real robot; a backend that cannot sense it
+    (``senses_grip``: the dry run) makes one attempt.  Returns the attempts made, in order (at least
     one unless the first ``look()`` gives ``None``).
     """
     start = robot.state().joints
     done: list[PickAttempt] = []
-    for k in range(attempts):
+    for k in range(attempts if robot.senses_grip else 1):
         if k:
             robot.gripper_open()
             if start and not robot.move_to_joints(start, MOVE_TIMEOUT_S):

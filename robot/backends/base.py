@@ -55,6 +55,8 @@ class BaxterBackend(abc.ABC):
     """One limb of a Baxter and its electric gripper."""
 
     limb: str = "left"
+    # its state shows what the fingers closed on (False: a dry run's gripper moves nowhere, so no pick is retried)
+    senses_grip: bool = True
 
     @abc.abstractmethod
     def enable(self, timeout_s: float = 5.0) -> None:

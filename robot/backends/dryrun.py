@@ -23,6 +23,8 @@ DOWN = (0.0, 1.0, 0.0, 0.0)
 class DryRunBackend(BaxterBackend):
     """Logs ``{"op": ..., ...}`` JSON lines at INFO (message fields as sent); motions succeed instantly."""
 
+    senses_grip = False
+
     def __init__(self, limb: str = "left", inner: BaxterBackend | None = None) -> None:
         self.limb = limb
         self.inner = inner

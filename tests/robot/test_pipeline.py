@@ -55,8 +55,14 @@ def test_stale_results_and_empty_selections_stop_before_anything(sim_calib):
     assert none.stage == NO_GRASP and not robot.commands
 
 
-class _Holds(DryRunBackend):
-    """Fingers that stop on an object at 30 % when told to close (the dry run's own close to 0: nothing held)."""
+class _Senses(DryRunBackend):
+    """The dry run with a gripper whose state counts: it closes to 0 % and so holds nothing."""
+
+    senses_grip = True
+
+
+class _Holds(_Senses):
+    """Fingers that stop on an object at 30 % when told to close."""
 
     def gripper_go(self, position: float, timeout_s: float = 5.0) -> None:
         super().gripper_go(max(position, 30.0), timeout_s)
@@ -73,7 +79,7 @@ def _same_answer(det: GraspCandidates):
 
 
 def test_a_pick_that_holds_nothing_is_retried_on_a_fresh_frame_with_another_grasp(sim_calib):
-    robot = DryRunBackend()
+    robot = _Senses()
     robot.gripper_calibrate()
     robot.move_to_joints({n: 0.1 for n in robot.state().joints})  # the dry run's IK answers zeros: start elsewhere
     start = dict(robot.state().joints)
@@ -92,12 +98,15 @@ def test_a_held_object_ends_the_pick_and_one_attempt_is_the_default(sim_calib):
     held = pick_until_held(_Holds(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
     assert len(held) == 1 and held[0].report.held_after_lift and not held[0].failed_to_hold
     look, looks = _same_answer(_det([WIDE], [0.9]))
-    once = pick_until_held(DryRunBackend(), look, sim_calib, SelectionRule(), use_depth=False)
+    once = pick_until_held(_Senses(), look, sim_calib, SelectionRule(), use_depth=False)
     assert len(looks) == 1 and once[0].failed_to_hold
+    look, looks = _same_answer(_det([WIDE], [0.9]))
+    dry = pick_until_held(DryRunBackend(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    assert len(looks) == 1 and dry[0].failed_to_hold  # a dry run's gripper state says nothing: no retry
 
 
 def test_no_retry_after_a_stop_before_motion_or_without_a_frame(sim_calib):
     look, looks = _same_answer(_det([NARROW], [0.9]))
-    refused = pick_until_held(DryRunBackend(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    refused = pick_until_held(_Senses(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
     assert len(looks) == 1 and refused[0].stage == REFUSED
-    assert pick_until_held(DryRunBackend(), lambda: None, sim_calib, SelectionRule(), attempts=3) == []
+    assert pick_until_held(_Senses(), lambda: None, sim_calib, SelectionRule(), attempts=3) == []
