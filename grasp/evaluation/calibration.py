@@ -98,6 +98,20 @@ def expected_calibration_error(probs: np.ndarray, lifted: np.ndarray, bins: int 
     return float(sum(r["count"] * abs(r["mean_score"] - r["lift_rate"]) for r in rows if r["count"]) / n)
 
 
+def ece_sampling_floor(probs: np.ndarray, n: int, draws: int = 2000, seed: int = 0) -> np.ndarray:
+    """ECEs (draws,) of ``n`` trials drawn with replacement from ``probs`` (N,) with outcomes ~ Bernoulli(prob):
+    what a perfectly calibrated score shows on ``n`` trials from sampling noise alone (the ECE is biased upwards)."""
+    p = np.asarray(probs, dtype=np.float64)
+    if p.size == 0 or n < 1:
+        raise ValueError(f"need scores and n >= 1, got {p.size} scores and n={n}")
+    rng = np.random.default_rng(seed)
+    out = np.empty(draws)
+    for i in range(draws):
+        q = rng.choice(p, size=n)
+        out[i] = expected_calibration_error(q, rng.random(n) < q)
+    return out
+
+
 def reliability_diagram(probs: np.ndarray, lifted: np.ndarray, path: str | Path, title: str,
                         bins: int = ECE_BINS) -> None:
     """PNG: observed lift rate against the score per bin (bars), the diagonal, and the trial counts."""

@@ -7,6 +7,7 @@ import pytest
 
 from grasp.evaluation.calibration import (
     Platt,
+    ece_sampling_floor,
     expected_calibration_error,
     fit_platt,
     logit,
@@ -76,3 +77,15 @@ def test_reliability_diagram_is_a_png(tmp_path):
     path = tmp_path / "rel.png"
     reliability_diagram(scores, lifted, path, "test")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+
+
+def test_the_sampling_floor_is_what_a_perfect_score_shows_on_few_trials():
+    scores, _ = synthetic(1.0, 0.0, n=5000)
+    small, large = ece_sampling_floor(scores, 100, draws=300), ece_sampling_floor(scores, 5000, draws=50)
+    assert small.mean() > 2 * large.mean() > 0 and large.mean() < 0.02
+    rng = np.random.default_rng(1)  # one perfectly calibrated sample of 100 lies inside the floor's spread
+    q = rng.choice(scores, 100)
+    assert np.percentile(small, 1) < expected_calibration_error(q, rng.random(100) < q) < np.percentile(small, 99)
+    assert np.array_equal(ece_sampling_floor(scores, 50, draws=20, seed=3), ece_sampling_floor(scores, 50, 20, 3))
+    with pytest.raises(ValueError, match="n >= 1"):
+        ece_sampling_floor(scores, 0)
