@@ -148,6 +148,8 @@ class PickSpec(_Strict):
     max_age_s: float = Field(default=DEFAULT_MAX_AGE_S, gt=0)
     # picks made on fresh frames while the gripper holds nothing after the lift (robot.pipeline.pick_until_held)
     attempts: int = Field(default=1, ge=1)
+    # joint speed ratio (the SDK's, default 0.3) from the close to the release: lift and carry slowly (None: as is)
+    carry_speed_ratio: float | None = Field(default=None, gt=0, le=1)
 
 
 class CheckPoint(_Strict):

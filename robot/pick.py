@@ -1,7 +1,8 @@
 """The pick sequence, the same on every backend: plan every IK first, then move.
 
 hover (``pick.hover_height`` above) -> open wider than the grasp -> descend -> close ->
-lift -> hand-over pose (if configured) -> open.  If any pose has no IK solution the pick
+lift -> hand-over pose (if configured) -> open; from the close to the release the joints move at
+``pick.carry_speed_ratio`` when one is set.  If any pose has no IK solution the pick
 is refused before the first motion.
 """
 
@@ -12,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from robot.backends.base import BaxterBackend, RobotError
+from robot.backends.base import DEFAULT_SPEED_RATIO, BaxterBackend, RobotError
 from robot.calibration import Calibration
 from robot.pose import GripperPose
 
@@ -31,6 +32,7 @@ class PickPlan:
     grasp: GripperPose
     joints: dict[str, dict[str, float]]
     open_percent: float
+    carry_speed_ratio: float | None = None  # the joints' speed ratio while something may be held
 
 
 @dataclass
@@ -63,7 +65,9 @@ def plan_pick(backend: BaxterBackend, pose: GripperPose, calib: Calibration) -> 
         if sol is None:
             raise PickError("no IK solution for the hand-over pose")
         joints["handover"] = sol
-    return PickPlan(pose, joints, calib.gripper.percent(calib.gripper.open_width(pose.opening)))
+    return PickPlan(
+        pose, joints, calib.gripper.percent(calib.gripper.open_width(pose.opening)), calib.pick.carry_speed_ratio
+    )
 
 
 def _holding(backend: BaxterBackend) -> bool:
@@ -102,10 +106,16 @@ def execute_pick(
     step("descend", backend.move_to_joints, plan.joints["grasp"], move_timeout_s)
     step("close", backend.gripper_close)
     report.holding = _holding(backend)
-    step("lift", backend.move_to_joints, plan.joints["lift"], move_timeout_s)
-    report.held_after_lift = _holding(backend)
-    if "handover" in plan.joints:
-        step("handover", backend.move_to_joints, plan.joints["handover"], move_timeout_s)
-        step("release", backend.gripper_open)
+    if plan.carry_speed_ratio is not None:
+        backend.set_speed_ratio(plan.carry_speed_ratio)
+    try:
+        step("lift", backend.move_to_joints, plan.joints["lift"], move_timeout_s)
+        report.held_after_lift = _holding(backend)
+        if "handover" in plan.joints:
+            step("handover", backend.move_to_joints, plan.joints["handover"], move_timeout_s)
+            step("release", backend.gripper_open)
+    finally:
+        if plan.carry_speed_ratio is not None:
+            backend.set_speed_ratio(DEFAULT_SPEED_RATIO)
     report.ok = True
     return report

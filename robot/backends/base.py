@@ -7,12 +7,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Pose", "RobotError", "RobotUnavailable", "RobotState", "BaxterBackend", "JOINTS", "joint_names"]
+__all__ = [
+    "DEFAULT_SPEED_RATIO",
+    "Pose",
+    "RobotError",
+    "RobotUnavailable",
+    "RobotState",
+    "BaxterBackend",
+    "JOINTS",
+    "joint_names",
+]
 
 Pose = tuple[np.ndarray, np.ndarray]  # position (3,), quaternion (x, y, z, w) (4,)
 JOINTS = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
 JOINT_TOLERANCE_RAD = 0.008726646  # the SDK's 0.5 degree
 MOVE_TIMEOUT_S = 15.0
+DEFAULT_SPEED_RATIO = 0.3  # the SDK's joint position speed ratio (of each joint's maximum speed) until changed
 GRIPPER_OPEN = 100.0
 GRIPPER_CLOSED = 0.0
 
@@ -82,6 +92,11 @@ class BaxterBackend(abc.ABC):
         tolerance: float = JOINT_TOLERANCE_RAD,
     ) -> bool:
         """Command the joints until all are within ``tolerance`` (True) or ``timeout_s`` passes (False)."""
+
+    @abc.abstractmethod
+    def set_speed_ratio(self, ratio: float) -> None:
+        """Joint moves from now on at ``ratio`` (0, 1] of each joint's maximum speed (the SDK's
+        ``set_joint_position_speed``; :data:`DEFAULT_SPEED_RATIO` until changed)."""
 
     @abc.abstractmethod
     def gripper_calibrate(self, timeout_s: float = 10.0) -> None:

@@ -68,6 +68,7 @@ def topics(limb: str) -> dict[str, tuple[str, str]]:
         "joint_states": ("/robot/joint_states", "sensor_msgs/JointState"),
         "endpoint": (f"/robot/limb/{limb}/endpoint_state", "baxter_core_msgs/EndpointState"),
         "joint_command": (f"/robot/limb/{limb}/joint_command", "baxter_core_msgs/JointCommand"),
+        "speed_ratio": (f"/robot/limb/{limb}/set_speed_ratio", "std_msgs/Float64"),
         "gripper_state": (f"/robot/end_effector/{limb}_gripper/state", "baxter_core_msgs/EndEffectorState"),
         "gripper_command": (
             f"/robot/end_effector/{limb}_gripper/command",
@@ -245,6 +246,11 @@ class BaxterRos(BaxterBackend):
                 return False
             self._publish("joint_command", cmd)
             time.sleep(period)
+
+    def set_speed_ratio(self, ratio: float) -> None:
+        if not 0 < ratio <= 1:
+            raise RobotError(f"speed ratio {ratio} outside (0, 1]")
+        self._publish("speed_ratio", {"data": float(ratio)})
 
     def _gripper_command(self, command: str, args: dict | None = None) -> None:
         self._wait(lambda: self._gripper is not None, self.state_timeout_s, "no gripper state received")

@@ -83,6 +83,9 @@ class DryRunBackend(BaxterBackend):
         self._joints.update(joints)
         return True
 
+    def set_speed_ratio(self, ratio: float) -> None:
+        self._log("speed_ratio", topic=f"/robot/limb/{self.limb}/set_speed_ratio", data=round(float(ratio), 3))
+
     def gripper_calibrate(self, timeout_s: float = 10.0) -> None:
         self._log("gripper", topic=f"/robot/end_effector/{self.limb}_gripper/command", cmd="calibrate")
         self._calibrated = True

@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from robot.backends.base import joint_names
+from robot.backends.base import DEFAULT_SPEED_RATIO, joint_names
 from robot.backends.baxter_ros import topics
 
 __all__ = ["FakeBaxter", "GRIPPER_ID"]
@@ -78,6 +78,7 @@ class FakeBaxter:
             for limb in SHOULDER
         }
         self.object_percent: dict[str, float | None] = {"left": None, "right": None}
+        self.speed_ratio = {limb: DEFAULT_SPEED_RATIO for limb in SHOULDER}
         self.log: list[tuple[str, dict]] = []
         self.errors: list[str] = []
         self.camera_frames = 0
@@ -108,6 +109,7 @@ class FakeBaxter:
             t = topics(limb)
             out[t["joint_command"][0]] = lambda m, limb=limb: self.on_joint_command(limb, m)
             out[t["gripper_command"][0]] = lambda m, limb=limb: self.on_gripper_command(limb, m)
+            out[t["speed_ratio"][0]] = lambda m, limb=limb: self.on_speed_ratio(limb, m)
         return out
 
     def services(self) -> dict[str, Callable[[dict], dict]]:
@@ -134,9 +136,19 @@ class FakeBaxter:
                     self.errors.append(f"joint {name} not on the {limb} limb")
                     continue
                 err = target - self.joints[name]
-                step = math.copysign(min(abs(err), max(MIN_STEP_RAD, STEP_FRACTION * abs(err))), err)
+                frac = STEP_FRACTION * self.speed_ratio[limb] / DEFAULT_SPEED_RATIO
+                step = math.copysign(min(abs(err), max(MIN_STEP_RAD, frac * abs(err))), err)
                 self.joints[name] += step
             self._update_endpoint(limb)
+
+    def on_speed_ratio(self, limb: str, msg: dict) -> None:
+        """The SDK's joint position speed ratio: joint commands step this much slower or faster."""
+        with self.lock:
+            self.log.append((f"{limb}/speed_ratio", msg))
+            if not 0 < float(msg["data"]) <= 1:
+                self.errors.append(f"speed ratio {msg['data']} outside (0, 1]")
+                return
+            self.speed_ratio[limb] = float(msg["data"])
 
     def on_gripper_command(self, limb: str, msg: dict) -> None:
         with self.lock:

@@ -48,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         tl = topics(limb)
         subscriptions[tl["joint_command"][0]] = tl["joint_command"][1]
         subscriptions[tl["gripper_command"][0]] = tl["gripper_command"][1]
+        subscriptions[tl["speed_ratio"][0]] = tl["speed_ratio"][1]
     handles = baxter.handles()
     for topic, mtype in subscriptions.items():
         rospy.Subscriber(topic, msg_class(mtype), lambda m, h=handles[topic]: h(to_dict(m)), queue_size=QUEUE_SIZE)

@@ -29,7 +29,12 @@ from robot.emulator.baxter import FakeBaxter
 __all__ = ["RosbridgeServer", "main"]
 
 LOG = logging.getLogger(__name__)
-BUILTIN_FIELDS = {"std_msgs/Bool": {"data"}, "std_msgs/String": {"data"}, "std_msgs/Empty": set()}
+BUILTIN_FIELDS = {
+    "std_msgs/Bool": {"data"},
+    "std_msgs/Float64": {"data"},
+    "std_msgs/String": {"data"},
+    "std_msgs/Empty": set(),
+}
 CAMERA_HZ = 10.0
 START_TIMEOUT_S = 5.0
 

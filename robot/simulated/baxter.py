@@ -7,14 +7,22 @@ import math
 import numpy as np
 import pybullet as pb
 
-from robot.backends.base import JOINT_TOLERANCE_RAD, BaxterBackend, Pose, RobotError, RobotState, joint_names
+from robot.backends.base import (
+    DEFAULT_SPEED_RATIO,
+    JOINT_TOLERANCE_RAD,
+    BaxterBackend,
+    Pose,
+    RobotError,
+    RobotState,
+    joint_names,
+)
 from robot.simulated.world import SimWorld
 from sim.physics import TIME_STEP
 
 __all__ = ["SimBaxter"]
 
 ARM_FORCE = 300.0
-ARM_MAX_VELOCITY = 0.6  # rad/s; faster lifts shake light objects loose
+ARM_MAX_VELOCITY = 0.6  # rad/s at the SDK's default speed ratio; faster lifts shake light objects loose
 FINGER_FORCE = 20.0
 FINGER_TRAVEL_M = 0.020833
 FINGER_FRICTION = 1.0
@@ -58,6 +66,7 @@ class SimBaxter(BaxterBackend):
         self.p.setJointMotorControl2(world.robot, self.fingers[1], pb.VELOCITY_CONTROL, targetVelocity=0, force=0)
         self._enabled = False
         self._calibrated = False
+        self._max_velocity = ARM_MAX_VELOCITY
         self.motions = 0  # commanded arm and gripper motions (go_home's teleport is not one)
         self._gripper_target = 100.0
         self._set_fingers(100.0)
@@ -94,7 +103,7 @@ class SimBaxter(BaxterBackend):
                 pb.POSITION_CONTROL,
                 targetPosition=target,
                 force=ARM_FORCE,
-                maxVelocity=ARM_MAX_VELOCITY,
+                maxVelocity=self._max_velocity,
             )
 
     def enable(self, timeout_s: float = 5.0) -> None:
@@ -159,6 +168,12 @@ class SimBaxter(BaxterBackend):
             if np.all(np.abs(cur - target) <= tolerance):
                 return True
         return False
+
+    def set_speed_ratio(self, ratio: float) -> None:
+        """Every joint's speed limit scaled from :data:`ARM_MAX_VELOCITY` at the SDK's default ratio."""
+        if not 0 < ratio <= 1:
+            raise RobotError(f"speed ratio {ratio} outside (0, 1]")
+        self._max_velocity = ARM_MAX_VELOCITY * ratio / DEFAULT_SPEED_RATIO
 
     def gripper_calibrate(self, timeout_s: float = 10.0) -> None:
         self._calibrated = True

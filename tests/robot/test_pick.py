@@ -7,6 +7,7 @@ import logging
 import numpy as np
 import pytest
 
+from robot.backends.base import DEFAULT_SPEED_RATIO
 from robot.backends.dryrun import DryRunBackend
 from robot.calibration import Calibration
 from robot.pick import PickError, execute_pick, plan_pick
@@ -85,3 +86,32 @@ def test_failed_motion_stops_the_sequence(sim_calib):
     with pytest.raises(PickError, match="descend"):
         execute_pick(robot, plan)
     assert [c.get("cmd") for c in robot.commands if c["op"] == "gripper"] == ["calibrate", "go"]
+
+
+def _carrying(calib: Calibration, ratio: float) -> Calibration:
+    return calib.model_copy(update={"pick": calib.pick.model_copy(update={"carry_speed_ratio": ratio})})
+
+
+def test_the_lift_and_carry_run_at_the_carry_speed_and_the_default_comes_back(sim_calib):
+    robot = DryRunBackend()
+    execute_pick(robot, plan_pick(robot, _pose(sim_calib), _carrying(sim_calib, 0.1)))
+    ops = [(c["op"], c.get("cmd"), c.get("data")) for c in robot.commands if c["op"] != "solve_ik"]
+    close = ops.index(("gripper", "go", None), ops.index(("gripper", "go", None)) + 1)
+    assert ops[close + 1] == ("speed_ratio", None, 0.1) and ops[close + 2][0] == "joint_command"  # then the lift
+    assert ops[-1] == ("speed_ratio", None, DEFAULT_SPEED_RATIO)
+    assert not any(op == "speed_ratio" for op, _, _ in ops[:close])  # hover and descent at the arm's own speed
+    plain = DryRunBackend()
+    execute_pick(plain, plan_pick(plain, _pose(sim_calib), sim_calib))
+    assert not any(c["op"] == "speed_ratio" for c in plain.commands)  # unset: never sent
+
+
+def test_a_failed_lift_still_restores_the_speed(sim_calib):
+    class _StuckLift(DryRunBackend):
+        def move_to_joints(self, joints, timeout_s=15.0, tolerance=0.0087):
+            super().move_to_joints(joints, timeout_s, tolerance)
+            return len([c for c in self.commands if c["op"] == "joint_command"]) < 3
+
+    robot = _StuckLift()
+    with pytest.raises(PickError, match="lift"):
+        execute_pick(robot, plan_pick(robot, _pose(sim_calib), _carrying(sim_calib, 0.1)))
+    assert [c["data"] for c in robot.commands if c["op"] == "speed_ratio"] == [0.1, DEFAULT_SPEED_RATIO]

@@ -121,6 +121,26 @@ def test_pick_sequence_over_rosbridge(bridge, sim_calib):
     _eventually(lambda: np.allclose(robot.endpoint_pose()[0], lift, atol=1e-9))
 
 
+def test_speed_ratio_reaches_the_robot_and_slows_its_joints(bridge):
+    server, robot = bridge
+    robot.enable()
+    start = robot.solve_ik(np.array([0.6, 0.3, 0.0]), DOWN)
+    target = robot.solve_ik(np.array([0.7, 0.2, -0.1]), DOWN)
+    assert robot.move_to_joints(start, timeout_s=10)
+    before = len([m for t, m in server.baxter.log if t == "left/joint_command"])
+    robot.set_speed_ratio(0.1)
+    _eventually(lambda: server.baxter.speed_ratio["left"] == pytest.approx(0.1))
+    assert robot.move_to_joints(target, timeout_s=10)
+    slow = len([m for t, m in server.baxter.log if t == "left/joint_command"]) - before
+    robot.set_speed_ratio(0.3)
+    _eventually(lambda: server.baxter.speed_ratio["left"] == pytest.approx(0.3))
+    assert robot.move_to_joints(start, timeout_s=10)  # the same way back at the default speed
+    fast = len([m for t, m in server.baxter.log if t == "left/joint_command"]) - before - slow
+    assert slow > 1.5 * fast  # a third of the speed: more commands to cover the same distance
+    with pytest.raises(RobotError, match="outside"):
+        robot.set_speed_ratio(0.0)
+
+
 def test_unreachable_pose_refused_before_motion(bridge, sim_calib):
     server, robot = bridge
     pose = grasp_to_pose(np.array([320, 240, 40, 20, 0.4]), sim_calib, sim_calib.base_from_camera())
