@@ -20,6 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from grasp.framing import scale_for
 from grasp.objects import RULES
@@ -60,13 +61,6 @@ def _floats(text: str, n: int) -> tuple[float, ...]:
     if len(vals) != n:
         raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
     return vals
-
-
-def _positive(text: str) -> int:
-    n = int(text)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{text}: must be 1 or more")
-    return n
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -121,8 +115,12 @@ def build_parser() -> argparse.ArgumentParser:
                       "(for choosing settings), or a cube")
     pick.add_argument("--plan-only", action="store_true", help="stop after IK: no motion")
     pick.add_argument(
-        "--attempts", type=_positive, help="picks on fresh frames while the gripper holds nothing after the lift "
+        "--attempts", type=int, help="picks on fresh frames while the gripper holds nothing after the lift "
         "(default: the calibration's pick.attempts)",
+    )
+    pick.add_argument(
+        "--carry-speed-ratio", type=float, help="the joints' speed ratio from the close to the release, in (0, 1] "
+        "(default: the calibration's pick.carry_speed_ratio; 0.3, the SDK's default, moves as the rest of the pick)",
     )
     pick.add_argument(
         "--absent",
@@ -268,10 +266,21 @@ def _with_frame_scale(s: RobotSettings, calib: Calibration) -> RobotSettings:
     return s.model_copy(update={"scale": scale})
 
 
+def _with_pick_flags(calib: Calibration, args: argparse.Namespace) -> Calibration:
+    """The calibration with ``--attempts`` / ``--carry-speed-ratio`` in its ``pick`` section, validated there."""
+    update = {"attempts": args.attempts, "carry_speed_ratio": args.carry_speed_ratio}
+    update = {k: v for k, v in update.items() if v is not None}
+    if not update:
+        return calib
+    try:
+        pick = calib.pick.model_validate({**calib.pick.model_dump(), **update})
+    except ValidationError as e:
+        raise CalibrationError(f"pick: {e.errors()[0]['loc'][0]}: {e.errors()[0]['msg']}") from None
+    return calib.model_copy(update={"pick": pick})
+
+
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
-    calib = load_calibration(args.config)
-    if args.attempts:
-        calib = calib.model_copy(update={"pick": calib.pick.model_copy(update={"attempts": args.attempts})})
+    calib = _with_pick_flags(load_calibration(args.config), args)
     s = _with_frame_scale(s, calib)
     wanted = _requested_object(args)
     label = wanted or s.label

@@ -3,7 +3,7 @@
 # the held-out scenes and objects): the six tools on validation tool scenes (seeds 1-2 x 30 trials from scene 50000,
 # two services side by side) and random_urdfs 800-899 (seeds 100-101 x 30).  About 15 min on 2 cores.
 # Usage: bash scripts/multigrasp_validate.sh MODELS OUT     (MODELS: a models folder; writes OUT/tools/, OUT/objects-sS.json;
-# ATTEMPTS=N for robot pick --attempts)
+# ATTEMPTS=N / CARRY=R for robot pick --attempts / --carry-speed-ratio)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -19,7 +19,7 @@ wait $a
 svc=$!
 trap 'kill $svc 2>/dev/null || true' EXIT
 for s in 100 101; do
-  "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} \
+  "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} \
       --service 127.0.0.1:50313 \
       --objects validation --trials 30 --seed "$s" --report "$out/objects-s$s.json" > /dev/null
 done

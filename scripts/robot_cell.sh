@@ -4,7 +4,7 @@
 # its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in docs/figures/robot-cell/
 # and docs/figures/robot-pick-sim.json.
 # Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory; SETS="name:models-folder ..." for other
-# model sets, SUMMARY=file for the summary's path, ATTEMPTS=N for robot pick --attempts)
+# model sets, SUMMARY=file for the summary's path, ATTEMPTS=N / CARRY=R for robot pick --attempts / --carry-speed-ratio)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -22,7 +22,7 @@ for set in $SETS; do
   svc=$!
   trap 'kill $svc 2>/dev/null || true' EXIT
   for s in "${seeds[@]}"; do
-    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} \
+    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} \
         --service 127.0.0.1:50991 \
         --trials "$TRIALS" --seed "$s" --report "runs/robot-cell/$name-s$s.json" > /dev/null
   done

@@ -53,6 +53,14 @@ def test_bad_calibration_is_a_clear_error(tmp_path, caplog):
     assert "invalid calibration" in caplog.text
 
 
+@pytest.mark.parametrize("flag,value,field", [("--attempts", "0", "attempts"),
+                                              ("--carry-speed-ratio", "1.5", "carry_speed_ratio")])
+def test_a_pick_flag_outside_its_range_is_a_clear_error(caplog, flag, value, field):
+    argv = ["pick", "--config", SIM_YAML, "--service", "127.0.0.1:1", flag, value]
+    assert main(argv) == EXIT_CONFIG
+    assert f"pick: {field}:" in caplog.text
+
+
 @pytest.fixture
 def images(tmp_path):
     d = tmp_path / "frames"
