@@ -22,6 +22,7 @@ def _pose(calib):
 def test_dry_run_logs_every_command_in_order(sim_calib, caplog):
     data = sim_calib.model_dump()
     data["pick"]["handover"] = {"translation": (0.7, 0.5, 0.1), "quaternion": (0.0, 1.0, 0.0, 0.0)}
+    data["pick"]["carry_speed_ratio"] = None  # the arm's own speed throughout (the next test sets one)
     calib = Calibration.model_validate(data)
     robot = DryRunBackend()
     pose = _pose(calib)
@@ -88,7 +89,7 @@ def test_failed_motion_stops_the_sequence(sim_calib):
     assert [c.get("cmd") for c in robot.commands if c["op"] == "gripper"] == ["calibrate", "go"]
 
 
-def _carrying(calib: Calibration, ratio: float) -> Calibration:
+def _carrying(calib: Calibration, ratio: float | None) -> Calibration:
     return calib.model_copy(update={"pick": calib.pick.model_copy(update={"carry_speed_ratio": ratio})})
 
 
@@ -101,7 +102,7 @@ def test_the_lift_and_carry_run_at_the_carry_speed_and_the_default_comes_back(si
     assert ops[-1] == ("speed_ratio", None, DEFAULT_SPEED_RATIO)
     assert not any(op == "speed_ratio" for op, _, _ in ops[:close])  # hover and descent at the arm's own speed
     plain = DryRunBackend()
-    execute_pick(plain, plan_pick(plain, _pose(sim_calib), sim_calib))
+    execute_pick(plain, plan_pick(plain, _pose(sim_calib), _carrying(sim_calib, None)))
     assert not any(c["op"] == "speed_ratio" for c in plain.commands)  # unset: never sent
 
 
