@@ -19,9 +19,9 @@ wait $a
 svc=$!
 trap 'kill $svc 2>/dev/null || true' EXIT
 for s in 100 101; do
-  "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} \
-      --service 127.0.0.1:50313 \
-      --objects validation --trials 30 --seed "$s" --report "$out/objects-s$s.json" > /dev/null
+  "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
+      ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} --service 127.0.0.1:50313 \
+      --objects validation --trials 30 --seed "$s" --report "$out/objects-s$s.json" > /dev/null 2> "$out/objects-s$s.log"
 done
 "$PY" - "$out" <<'PY'
 import json, sys

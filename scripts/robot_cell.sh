@@ -22,8 +22,8 @@ for set in $SETS; do
   svc=$!
   trap 'kill $svc 2>/dev/null || true' EXIT
   for s in "${seeds[@]}"; do
-    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} \
-        --service 127.0.0.1:50991 \
+    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
+        ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} --service 127.0.0.1:50991 \
         --trials "$TRIALS" --seed "$s" --report "runs/robot-cell/$name-s$s.json" > /dev/null
   done
   kill $svc; wait $svc 2>/dev/null || true
