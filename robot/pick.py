@@ -106,13 +106,15 @@ def execute_pick(
     step("descend", backend.move_to_joints, plan.joints["grasp"], move_timeout_s)
     step("close", backend.gripper_close)
     report.holding = _holding(backend)
+    carry_timeout_s = move_timeout_s
     if plan.carry_speed_ratio is not None:
         backend.set_speed_ratio(plan.carry_speed_ratio)
+        carry_timeout_s *= max(1.0, DEFAULT_SPEED_RATIO / plan.carry_speed_ratio)  # slower: as long as it takes
     try:
-        step("lift", backend.move_to_joints, plan.joints["lift"], move_timeout_s)
+        step("lift", backend.move_to_joints, plan.joints["lift"], carry_timeout_s)
         report.held_after_lift = _holding(backend)
         if "handover" in plan.joints:
-            step("handover", backend.move_to_joints, plan.joints["handover"], move_timeout_s)
+            step("handover", backend.move_to_joints, plan.joints["handover"], carry_timeout_s)
             step("release", backend.gripper_open)
     finally:
         if plan.carry_speed_ratio is not None:

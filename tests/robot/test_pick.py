@@ -106,6 +106,22 @@ def test_the_lift_and_carry_run_at_the_carry_speed_and_the_default_comes_back(si
     assert not any(c["op"] == "speed_ratio" for c in plain.commands)  # unset: never sent
 
 
+def test_the_carry_moves_get_the_time_their_speed_needs(sim_calib):
+    class _Timed(DryRunBackend):
+        timeouts: list[float] = []
+
+        def move_to_joints(self, joints, timeout_s=15.0, tolerance=0.0087):
+            self.timeouts.append(timeout_s)
+            return super().move_to_joints(joints, timeout_s, tolerance)
+
+    data = sim_calib.model_dump()
+    data["pick"]["handover"] = {"translation": (0.7, 0.5, 0.1), "quaternion": (0.0, 1.0, 0.0, 0.0)}
+    calib = _carrying(Calibration.model_validate(data), 0.1)
+    robot = _Timed()
+    execute_pick(robot, plan_pick(robot, _pose(calib), calib), move_timeout_s=10.0)
+    assert robot.timeouts == pytest.approx([10.0, 10.0, 30.0, 30.0])  # hover, descend; lift, hand-over at a third
+
+
 def test_a_failed_lift_still_restores_the_speed(sim_calib):
     class _StuckLift(DryRunBackend):
         def move_to_joints(self, joints, timeout_s=15.0, tolerance=0.0087):
