@@ -34,8 +34,8 @@ from robot.sources import CapturedFrame
 __all__ = ["Refused", "PickAttempt", "attempt_pick", "pick_until_held", "STOPS_BEFORE_MOTION", "STOPS_IN_MOTION"]
 
 LOG = logging.getLogger(__name__)
-# A grasp this close to one that already failed on this pick is the same grasp: a fingertip's width and a
-# quarter of the yaw a 10 mm offset at the end of a 40 mm jaw makes (the next attempt tries another grasp).
+# A grasp this close to one that already failed on this pick is the same grasp (the next attempt tries another):
+# a finger's thickness apart, and the yaw that moves the end of a 40 mm jaw by as much (atan(10 / 40) ~ 14 deg).
 SAME_GRASP_M = 0.01
 SAME_GRASP_RAD = math.radians(15.0)
 
