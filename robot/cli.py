@@ -228,10 +228,7 @@ def _sim_picks(
     if not wanted:
         from robot.simulated.picks import SimRunConfig, run_sim_picks
 
-        run = SimRunConfig(
-            trials=args.trials, seed=args.seed, use_depth=s.use_depth, attempts=calib.pick.attempts,
-            objects=args.objects,
-        )
+        run = SimRunConfig(trials=args.trials, seed=args.seed, use_depth=s.use_depth, objects=args.objects)
         return run_sim_picks(calib, client.detect, run, rule)
     from robot.simulated.tools import ToolRunConfig, UnknownSimTool, run_tool_picks
 
@@ -239,7 +236,6 @@ def _sim_picks(
         trials=args.trials,
         seed=args.seed,
         use_depth=s.use_depth,
-        attempts=calib.pick.attempts,
         wanted=wanted,
         start=args.scene_start,
         absent=args.absent,
@@ -307,7 +303,6 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
                     calib,
                     rule,
                     s.use_depth,
-                    calib.pick.attempts,
                     plan_only=args.plan_only,
                 )
             for a in attempts:
@@ -326,19 +321,19 @@ def _looks(
 ) -> Callable[[], tuple[GraspCandidates, CapturedFrame] | None]:
     """``look()`` for :func:`robot.pipeline.pick_until_held` on the real cell: a frame and the service's answer.
     The first look refuses when the camera gives nothing or the requested tool is not found; a retry just stops."""
-    looked: list[int] = []
+    first = True
 
     def look() -> tuple[GraspCandidates, CapturedFrame] | None:
-        first = not looked
-        looked.append(1)
+        nonlocal first
+        was_first, first = first, False
         frame = source.read()
         if frame is None:
-            if first:
+            if was_first:
                 raise Refused("the camera gave no frame")
             return None
         det = client.detect(frame)
         if wanted and not det.found:
-            if first:
+            if was_first:
                 raise Refused(f"no {wanted} on the table (the service did not detect one in frame {det.frame_id})")
             return None
         return det, frame

@@ -177,12 +177,11 @@ def pick_until_held(
     calib: Calibration,
     rule: SelectionRule,
     use_depth: bool = True,
-    attempts: int = 1,
     on_step: Callable[[str], None] | None = None,
     on_attempt: Callable[[PickAttempt], None] | None = None,
     plan_only: bool = False,
 ) -> list[PickAttempt]:
-    """Up to ``attempts`` picks, each on the answer to a fresh frame, while the gripper holds nothing after the lift.
+    """Up to ``calib.pick.attempts`` picks, each on the answer to a fresh frame, while nothing is held after the lift.
 
     ``look() -> (det, frame)`` captures a frame and asks the service (``None``: stop, e.g. the object is gone);
     ``on_attempt(attempt)`` sees each attempt before the next one moves anything.  Between attempts the gripper
@@ -191,9 +190,10 @@ def pick_until_held(
     (``senses_grip``: the dry run) makes one attempt.  Returns the attempts made, in order (at least
     one unless the first ``look()`` gives ``None``).
     """
+    attempts = calib.pick.attempts if robot.senses_grip else 1
     start = robot.state().joints
     done: list[PickAttempt] = []
-    for k in range(attempts if robot.senses_grip else 1):
+    for k in range(attempts):
         if k:
             robot.gripper_open()
             if start and not robot.move_to_joints(start, MOVE_TIMEOUT_S):

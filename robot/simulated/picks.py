@@ -6,12 +6,13 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from robot.calibration import Calibration
 from robot.detections import GraspCandidates
-from robot.pipeline import EXECUTED, NO_GRASP, PickAttempt, pick_until_held
+from robot.pipeline import EXECUTED, NO_GRASP, PickAttempt
 from robot.selection import SelectionRule
 from robot.simulated.baxter import SimBaxter
 from robot.simulated.trials import (
@@ -19,9 +20,9 @@ from robot.simulated.trials import (
     RunConfig,
     TimedService,
     count_outcomes,
+    picks_until_held,
     retry_looks,
     run_summary,
-    trial_record,
 )
 from robot.simulated.world import SimObject, SimWorld
 from robot.sources import CallableSource, CapturedFrame
@@ -80,7 +81,9 @@ def run_sim_picks(
                 records.append(rec)
                 continue
             rec["candidates"] = len(det)
-            rec.update(_pick(world, robot, obj, retry_looks(det, frame, source, service), calib, rule, cfg))
+            look = retry_looks(det, frame, source, service)
+            outcome = partial(_attempt_outcome, world=world, obj=obj, lift_height=calib.pick.lift_height)
+            rec.update(picks_until_held(robot, look, calib, rule, cfg.use_depth, outcome))
             rec["seconds"] = round(time.monotonic() - t0, 2)
             LOG.info("trial %d: %s", i, rec)
             records.append(rec)
@@ -96,33 +99,10 @@ def run_sim_picks(
             "objects": "cube_small"
             if cfg.objects == "cubes"
             else f"random_urdfs {pool.start}-{pool.stop - 1} ({cfg.objects})",
-            **run_summary(records, service, cfg),
+            **run_summary(records, service, cfg, calib.pick.attempts),
         }
     finally:
         world.close()
-
-
-def _pick(
-    world: SimWorld,
-    robot: SimBaxter,
-    obj: SimObject,
-    look: Callable[[], tuple[GraspCandidates, CapturedFrame] | None],
-    calib: Calibration,
-    rule: SelectionRule,
-    cfg: SimRunConfig,
-) -> dict:
-    """Picks through the pipeline (up to ``cfg.attempts``); the object's height after each decides its outcome."""
-    tries: list[dict] = []
-    attempts = pick_until_held(
-        robot,
-        look,
-        calib,
-        rule,
-        cfg.use_depth,
-        cfg.attempts,
-        on_attempt=lambda a: tries.append(_attempt_outcome(a, world, obj, calib.pick.lift_height)),
-    )
-    return trial_record(attempts, tries)
 
 
 def _attempt_outcome(attempt: PickAttempt, world: SimWorld, obj: SimObject, lift_height: float) -> dict:

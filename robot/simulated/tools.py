@@ -29,7 +29,7 @@ import numpy as np
 
 from robot.calibration import Calibration, TransformSpec
 from robot.detections import GraspCandidates
-from robot.pipeline import NO_GRASP, PickAttempt, pick_until_held
+from robot.pipeline import NO_GRASP, PickAttempt
 from robot.selection import SelectionRule, object_request_rule
 from robot.simulated.baxter import SimBaxter
 from robot.simulated.trials import (
@@ -37,9 +37,9 @@ from robot.simulated.trials import (
     RunConfig,
     TimedService,
     count_outcomes,
+    picks_until_held,
     retry_looks,
     run_summary,
-    trial_record,
 )
 from robot.simulated.world import SimObject, SimWorld, stdout_to_stderr
 from robot.sources import CallableSource, CapturedFrame
@@ -170,7 +170,7 @@ def _scene_for(tool_world, world: SimWorld, wanted: str, present: bool, first: i
     )
 
 
-def _summary(records: list[dict], cfg: ToolRunConfig, service: TimedService) -> dict:
+def _summary(records: list[dict], cfg: ToolRunConfig, service: TimedService, attempts: int) -> dict:
     present = [r for r in records if r["present"]]
     absent = [r for r in records if not r["present"]]
 
@@ -192,7 +192,7 @@ def _summary(records: list[dict], cfg: ToolRunConfig, service: TimedService) -> 
         "first_attempt_delivered": sum(r.get("first_outcome") == DELIVERED for r in present),
         "outcomes": count_outcomes(records),
         "scenes": f"sim.tool_scenes heldout {cfg.start}+ (distractors random_urdfs 000-899)",
-        **run_summary(records, service, cfg),
+        **run_summary(records, service, cfg, attempts),
     }
 
 
@@ -274,7 +274,7 @@ def run_tool_picks(
             rec["seconds"] = round(time.monotonic() - t0, 2)
             LOG.info("trial %d: %s", i, rec)
             records.append(rec)
-        return _summary(records, cfg, service)
+        return _summary(records, cfg, service, calib.pick.attempts)
     finally:
         tool_world.close()
         world.close()
@@ -289,11 +289,10 @@ def _fetch(
     cfg: ToolRunConfig,
     placed: list[PlacedObject],
 ) -> dict:
-    """Picks through the pipeline (up to ``cfg.attempts``); what was held at the hand-over pose decides the outcome."""
+    """Picks through the pipeline (up to ``pick.attempts``); what was held at the hand-over pose decides the outcome."""
     lift = calib.pick.lift_height
     held: list[PlacedObject] = []
     at_lift: list[PlacedObject] = []
-    tries: list[dict] = []
 
     def watch(step: str) -> None:
         if step == "lift":
@@ -301,13 +300,13 @@ def _fetch(
         elif step == "handover":
             held.extend(_held(world, placed, lift))
 
-    def judge(attempt: PickAttempt) -> None:
-        tries.append(_fetch_outcome(attempt, world, placed, held, at_lift, cfg.wanted, lift))
+    def judge(attempt: PickAttempt) -> dict:
+        out = _fetch_outcome(attempt, world, placed, held, at_lift, cfg.wanted, lift)
         held.clear()
         at_lift.clear()
+        return out
 
-    attempts = pick_until_held(robot, look, calib, rule, cfg.use_depth, cfg.attempts, on_step=watch, on_attempt=judge)
-    return trial_record(attempts, tries)
+    return picks_until_held(robot, look, calib, rule, cfg.use_depth, judge, on_step=watch)
 
 
 def _fetch_outcome(

@@ -9,8 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.backends.base import BaxterBackend
+from robot.calibration import Calibration
 from robot.detections import GraspCandidates
-from robot.pipeline import STOPS_BEFORE_MOTION, PickAttempt
+from robot.pipeline import STOPS_BEFORE_MOTION, PickAttempt, pick_until_held
+from robot.selection import SelectionRule
 from robot.sources import CapturedFrame, FrameSource
 from robot.streaming import ServiceUnavailable
 
@@ -20,7 +23,7 @@ __all__ = [
     "count_outcomes",
     "run_summary",
     "retry_looks",
-    "trial_record",
+    "picks_until_held",
     "LIFT_SUCCESS_FRACTION",
 ]
 
@@ -32,13 +35,11 @@ MS_PER_S = 1000.0
 
 @dataclass(frozen=True, kw_only=True)
 class RunConfig:
-    """What every simulated run is given: ``trials``, the ``seed`` of its draws, depth images or the table plane,
-    and the picks a trial may make (``attempts``: :func:`robot.pipeline.pick_until_held`)."""
+    """What every simulated run is given: ``trials``, the ``seed`` of its draws, depth images or the table plane."""
 
     trials: int = 20
     seed: int = 0
     use_depth: bool = True
-    attempts: int = 1
 
 
 class TimedService:
@@ -78,10 +79,23 @@ def retry_looks(
     return look
 
 
-def trial_record(attempts: list[PickAttempt], tries: list[dict]) -> dict:
-    """One trial's record from its attempts and their records: the last attempt's, or, when the last one
-    stopped before any motion, the last one that moved the arm (its outcome is the trial's); ``first_outcome``
-    is the first attempt's, and ``attempts`` lists every record when there was more than one."""
+def picks_until_held(
+    robot: BaxterBackend,
+    look: Callable[[], tuple[GraspCandidates, CapturedFrame] | None],
+    calib: Calibration,
+    rule: SelectionRule,
+    use_depth: bool,
+    outcome: Callable[[PickAttempt], dict],
+    on_step: Callable[[str], None] | None = None,
+) -> dict:
+    """One trial's picks (:func:`robot.pipeline.pick_until_held`) and its record. ``outcome(attempt)`` makes each
+    attempt's record before the next attempt moves anything; the trial's is the last attempt's, or, when the last
+    one stopped before any motion, the last one that moved the arm. ``first_outcome`` is the first attempt's, and
+    ``attempts`` lists every record when there was more than one."""
+    tries: list[dict] = []
+    attempts = pick_until_held(
+        robot, look, calib, rule, use_depth, on_step=on_step, on_attempt=lambda a: tries.append(outcome(a))
+    )
     final = next(
         (t for a, t in zip(reversed(attempts), reversed(tries), strict=True) if a.stage not in STOPS_BEFORE_MOTION),
         tries[-1],
@@ -100,15 +114,16 @@ def count_outcomes(records: list[dict]) -> dict[str, int]:
     return outcomes
 
 
-def run_summary(records: list[dict], service: TimedService, cfg: RunConfig) -> dict:
-    """The end of every run's JSON summary: model, settings, mean timings and the per-trial records."""
+def run_summary(records: list[dict], service: TimedService, cfg: RunConfig, attempts: int) -> dict:
+    """The end of every run's JSON summary: model, settings (``attempts``: the picks a trial may make), mean
+    timings and the per-trial records."""
     ms = service.service_ms
     return {
         "model": service.model[0],
         "model_version": service.model[1],
         "depth": cfg.use_depth,
         "seed": cfg.seed,
-        "attempts": cfg.attempts,
+        "attempts": attempts,
         "attempts_mean": round(float(np.mean([len(r.get("attempts", [r])) for r in records])), 3) if records else None,
         "service_ms_mean": round(float(np.mean(ms)), 1) if ms else None,
         "trial_s_mean": round(float(np.mean([r["seconds"] for r in records])), 2) if records else None,

@@ -79,13 +79,14 @@ def _same_answer(det: GraspCandidates):
 
 
 def test_a_pick_that_holds_nothing_is_retried_on_a_fresh_frame_with_another_grasp(sim_calib):
+    assert sim_calib.pick.attempts == 3  # the sim cell's calibration
     robot = _Senses()
     robot.gripper_calibrate()
     robot.move_to_joints({n: 0.1 for n in robot.state().joints})  # the dry run's IK answers zeros: start elsewhere
     start = dict(robot.state().joints)
     robot.commands.clear()
     look, looks = _same_answer(_det([WIDE, WIDE], [0.9, 0.6]))
-    attempts = pick_until_held(robot, look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    attempts = pick_until_held(robot, look, sim_calib, SelectionRule(), use_depth=False)
     assert len(looks) == 3 and [a.stage for a in attempts] == [EXECUTED, EXECUTED, REFUSED]
     assert [a.selected.index for a in attempts] == [0, 1, 0]  # the failed grasp is passed over, then both
     assert attempts[0].failed_to_hold and "already failed" in attempts[2].reason
@@ -93,20 +94,21 @@ def test_a_pick_that_holds_nothing_is_retried_on_a_fresh_frame_with_another_gras
     assert len(home) == 2  # back where the camera saw the table before each retry
 
 
-def test_a_held_object_ends_the_pick_and_one_attempt_is_the_default(sim_calib):
+def test_a_held_object_ends_the_pick_and_one_attempt_means_no_retry(sim_calib):
     look, looks = _same_answer(_det([WIDE], [0.9]))
-    held = pick_until_held(_Holds(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    held = pick_until_held(_Holds(), look, sim_calib, SelectionRule(), use_depth=False)
     assert len(held) == 1 and held[0].report.held_after_lift and not held[0].failed_to_hold
     look, looks = _same_answer(_det([WIDE], [0.9]))
-    once = pick_until_held(_Senses(), look, sim_calib, SelectionRule(), use_depth=False)
+    one = sim_calib.model_copy(update={"pick": sim_calib.pick.model_copy(update={"attempts": 1})})
+    once = pick_until_held(_Senses(), look, one, SelectionRule(), use_depth=False)
     assert len(looks) == 1 and once[0].failed_to_hold
     look, looks = _same_answer(_det([WIDE], [0.9]))
-    dry = pick_until_held(DryRunBackend(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    dry = pick_until_held(DryRunBackend(), look, sim_calib, SelectionRule(), use_depth=False)
     assert len(looks) == 1 and dry[0].failed_to_hold  # a dry run's gripper state says nothing: no retry
 
 
 def test_no_retry_after_a_stop_before_motion_or_without_a_frame(sim_calib):
     look, looks = _same_answer(_det([NARROW], [0.9]))
-    refused = pick_until_held(_Senses(), look, sim_calib, SelectionRule(), use_depth=False, attempts=3)
+    refused = pick_until_held(_Senses(), look, sim_calib, SelectionRule(), use_depth=False)
     assert len(looks) == 1 and refused[0].stage == REFUSED
-    assert pick_until_held(_Senses(), lambda: None, sim_calib, SelectionRule(), attempts=3) == []
+    assert pick_until_held(_Senses(), lambda: None, sim_calib, SelectionRule()) == []
