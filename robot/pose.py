@@ -15,6 +15,7 @@ gripper's closed gap: the fingers would close on air (a spanner handle narrower 
 lower than the fingertips).  It also says how high the surface is where each finger comes down
 (``landing_z``: beyond the rectangle's ends, where the opened fingers are): a finger landing on a hammer's
 head or on a neighbour would stop the descent, so :func:`robot.safety.check_pose` refuses such a grasp.
+:func:`turned_grasp` fits a grasp refused as too thin across to the material a quarter turn from it.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ __all__ = [
     "backproject_plane",
     "held_width",
     "landing_height",
+    "turned_grasp",
     "grasp_to_pose",
 ]
 
@@ -195,6 +197,16 @@ def _depth_m(depth: np.ndarray, camera: CameraSpec, pixels: np.ndarray) -> np.nd
     return out
 
 
+def _heights(depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """Base z (N,) of what the depth image shows at ``pixels`` (N, 2); NaN where it shows nothing valid."""
+    z = _depth_m(depth, camera, pixels)
+    out = np.full(len(pixels), np.nan)
+    ok = np.isfinite(z)
+    if ok.any():
+        out[ok] = apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])[:, 2]
+    return out
+
+
 def _surface_points(
     depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, pixels: np.ndarray
 ) -> np.ndarray:
@@ -255,6 +267,45 @@ def landing_height(
         if len(points):
             tops.append(float(np.percentile(points[:, 2], LANDING_PERCENTILE)))
     return max(tops) if tops else None
+
+
+def turned_grasp(
+    rect: np.ndarray,
+    depth: np.ndarray,
+    camera: CameraSpec,
+    base_from_camera: np.ndarray,
+    tip_z: float,
+    reach_px: float,
+) -> np.ndarray | None:
+    """``rect`` (5,) a quarter turn about its centre, fitted to the material it would then close across: the
+    run of pixels standing at or above ``tip_z`` (base) along the new closing line through the centre, on each
+    of the jaw lines, up to ``reach_px`` either side.  The turned rectangle spans the union of those runs and
+    is centred on it, jaw size unchanged; ``None`` where no jaw line has material at the centre or a run goes
+    past the reach.
+
+    For a grasp refused as too thin across (``held_width`` below the closed gap): a bar narrower than the gap
+    may still be held end to end.  Whether the turned grasp is feasible is :func:`robot.safety.check_pose`'s.
+    """
+    cx, cy, _, h, theta = np.asarray(rect, dtype=np.float64).reshape(5)
+    turned = float((theta + math.pi) % math.pi - math.pi / 2)  # theta + pi/2, wrapped to [-pi/2, pi/2)
+    u, v = _image_axes(turned)
+    t = np.arange(-math.ceil(reach_px), math.ceil(reach_px) + 1, dtype=np.float64)
+    centre = len(t) // 2
+    lo, hi = math.inf, -math.inf
+    for f in JAW_LINES:
+        z = _heights(depth, camera, base_from_camera, np.array([cx, cy]) + f * h * v + t[:, None] * u)
+        material = z >= tip_z  # NaN compares False: a hole ends the run
+        if not material[centre]:
+            continue
+        gaps = np.flatnonzero(~material)
+        left, right = gaps[gaps < centre], gaps[gaps > centre]
+        if not (left.size and right.size):
+            return None  # the material runs past the reach: longer than any opening
+        lo, hi = min(lo, t[left[-1] + 1]), max(hi, t[right[0] - 1])
+    if lo > hi:
+        return None
+    mid = (lo + hi) / 2
+    return np.array([cx + mid * u[0], cy + mid * u[1], hi - lo + 1.0, h, turned])
 
 
 def grasp_to_pose(

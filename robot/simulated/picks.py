@@ -20,6 +20,7 @@ from robot.simulated.trials import (
     RunConfig,
     TimedService,
     count_outcomes,
+    grasp_record,
     picks_until_held,
     retry_looks,
     run_summary,
@@ -107,11 +108,7 @@ def run_sim_picks(
 
 def _attempt_outcome(attempt: PickAttempt, world: SimWorld, obj: SimObject, lift_height: float) -> dict:
     """One attempt's record: its grasp, and where it stopped or what the object did (lifted, dropped, missed)."""
-    out: dict = {"success": False}
-    if attempt.selected is not None:
-        out["score"] = round(attempt.selected.score, 4)
-    if attempt.pose is not None:
-        out["opening_m"] = round(attempt.pose.opening, 4)
+    out: dict = {"success": False, **grasp_record(attempt)}
     if attempt.stage == EXECUTED:
         gain = world.object_height_gain(obj)
         out["lifted_m"] = round(gain, 4)

@@ -37,6 +37,7 @@ from robot.simulated.trials import (
     RunConfig,
     TimedService,
     count_outcomes,
+    grasp_record,
     picks_until_held,
     retry_looks,
     run_summary,
@@ -342,11 +343,7 @@ def _fetch_outcome(
 
 def _attempt_record(attempt: PickAttempt) -> dict:
     """The chosen grasp's score, the pose's opening and why the attempt stopped, as recorded."""
-    out: dict = {}
-    if attempt.selected is not None:
-        out["score"] = round(attempt.selected.score, 4)
-    if attempt.pose is not None:
-        out["opening_m"] = round(attempt.pose.opening, 4)
+    out = grasp_record(attempt)
     if not attempt.done:
         out["reason"] = attempt.reason
     return out

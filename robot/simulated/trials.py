@@ -12,7 +12,7 @@ import numpy as np
 from robot.backends.base import BaxterBackend
 from robot.calibration import Calibration
 from robot.detections import GraspCandidates
-from robot.pipeline import STOPS_BEFORE_MOTION, PickAttempt, pick_until_held
+from robot.pipeline import STOPS_BEFORE_MOTION, TURNED, PickAttempt, pick_until_held
 from robot.selection import SelectionRule
 from robot.sources import CapturedFrame, FrameSource
 from robot.streaming import ServiceUnavailable
@@ -24,6 +24,7 @@ __all__ = [
     "run_summary",
     "retry_looks",
     "picks_until_held",
+    "grasp_record",
     "LIFT_SUCCESS_FRACTION",
 ]
 
@@ -57,6 +58,19 @@ class TimedService:
         self.service_ms.append((time.monotonic() - ts) * MS_PER_S)
         self.model = (det.model, det.model_version)
         return det
+
+
+def grasp_record(attempt: PickAttempt) -> dict:
+    """The chosen grasp as an attempt's record shows it: its score, the pose's opening, ``turned`` where the
+    pipeline turned it a quarter turn (:data:`robot.pipeline.TURNED`)."""
+    out: dict = {}
+    if attempt.selected is not None:
+        out["score"] = round(attempt.selected.score, 4)
+        if attempt.selected.reason == TURNED:
+            out["turned"] = True
+    if attempt.pose is not None:
+        out["opening_m"] = round(attempt.pose.opening, 4)
+    return out
 
 
 def retry_looks(

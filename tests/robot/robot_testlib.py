@@ -1,7 +1,9 @@
-"""Test doubles of the robot tests: a GraspDetector servicer on a real loopback gRPC server."""
+"""Test doubles of the robot tests: a GraspDetector servicer on a real loopback gRPC server, and a bar on the
+simulated cell's table as its camera would see it (its grasp rectangle and its depth image)."""
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from concurrent import futures
@@ -12,6 +14,7 @@ import grpc
 import numpy as np
 
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
+from robot.pose import pixel_rays, project
 
 GRASPS_PER_FRAME = 3
 CONFIGS = Path(__file__).resolve().parents[2] / "robot" / "configs"
@@ -142,3 +145,29 @@ def serve(servicer: FakeDetector, port: int = 0,
         raise RuntimeError(f"cannot bind 127.0.0.1:{port}")
     server.start()
     return server, bound
+
+
+def grasp_pixels(calib, t, centre, closing_yaw, opening):
+    """Image rectangle of a grasp whose fingers are ``opening`` apart along ``closing_yaw`` in base."""
+    d = np.array([math.cos(closing_yaw), math.sin(closing_yaw), 0.0]) * opening / 2
+    f = project(calib.camera, t, np.array([centre - d, centre + d]))
+    c = project(calib.camera, t, centre[None])[0]
+    v = f[1] - f[0]
+    return np.array([c[0], c[1], np.linalg.norm(v), 20.0, math.atan2(-v[1], v[0])])
+
+
+def bar_depth(calib, t, centre, width, height, closing_yaw, length=0.1):
+    """Optical-axis depth (H, W) of the table with a bar on it: ``width`` along ``closing_yaw``, ``height``
+    tall, ``length`` across (each pixel's ray meets the bar's top if it lands inside its footprint)."""
+    h, w = calib.camera.height, calib.camera.width
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    rays = pixel_rays(calib.camera, np.column_stack([u.ravel(), v.ravel()])) @ t[:3, :3].T
+    axis = np.array([math.cos(closing_yaw), math.sin(closing_yaw)])
+    across = np.array([-axis[1], axis[0]])
+    scale = np.full(len(rays), np.nan)
+    for z in (calib.table_height + height, calib.table_height):  # top first, then the table around it
+        s = (z - t[2, 3]) / rays[:, 2]
+        xy = t[:2, 3] + s[:, None] * rays[:, :2] - centre[:2]
+        on = (np.abs(xy @ axis) <= width / 2) & (np.abs(xy @ across) <= length / 2) if z > calib.table_height else True
+        scale = np.where(np.isnan(scale) & on, s, scale)
+    return scale.reshape(h, w).astype(np.float32)

@@ -5,10 +5,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
+from robot_testlib import bar_depth, grasp_pixels
 
 from robot.backends.dryrun import DryRunBackend
 from robot.detections import GraspCandidates
-from robot.pipeline import EXECUTED, NO_GRASP, PLANNED, REFUSED, attempt_pick, pick_until_held
+from robot.pipeline import EXECUTED, NO_GRASP, PLANNED, REFUSED, TURNED, attempt_pick, pick_until_held
 from robot.selection import SelectionRule
 from robot.sources import CapturedFrame
 
@@ -45,6 +47,27 @@ def test_refused_when_no_grasp_is_feasible(sim_calib):
     a = attempt_pick(robot, _det([NARROW, NARROW], [0.9, 0.6]), _frame(), sim_calib, SelectionRule(), False)
     assert a.stage == REFUSED and "outside the gripper range" in a.reason and "nor any of the other 1" in a.reason
     assert a.selected.index == 0 and not robot.commands
+
+
+@pytest.mark.parametrize(("length", "turned"), [(0.04, True), (0.3, False)])
+def test_a_bar_too_thin_across_for_every_grasp_is_picked_end_to_end(sim_calib, length, turned):
+    """The service's only grasp closes across a 12 mm bar (under the 16 mm closed gap): the pipeline turns it a
+    quarter turn and acts on it if the bar fits the gripper end to end, else refuses for the thin bar."""
+    calib = sim_calib
+    t = calib.base_from_camera()
+    height, width, closing = 0.015, 0.012, 0.4
+    middle = np.array([0.75, 0.33, calib.table_height + height])
+    rect = grasp_pixels(calib, t, middle, closing, width + 0.02)
+    det = GraspCandidates(frame_id=1, capture_time_ns=time.time_ns(), rects=rect[None], scores=np.array([0.9]),
+                          width=640, height=480)
+    frame = CapturedFrame(image=np.zeros((480, 640, 3), np.uint8), stamp_ns=time.time_ns(), frame_id=1,
+                          depth=bar_depth(calib, t, middle, width, height, closing, length=length))
+    a = attempt_pick(DryRunBackend(), det, frame, calib, SelectionRule(), True, plan_only=True)
+    if turned:
+        assert a.stage == PLANNED and a.selected.reason == TURNED and a.selected.index == 0
+        assert a.pose.opening == pytest.approx(length, abs=0.003)
+    else:
+        assert a.stage == REFUSED and "closes to 16.0 mm" in a.reason
 
 
 def test_stale_results_and_empty_selections_stop_before_anything(sim_calib):

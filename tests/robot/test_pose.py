@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from robot_testlib import bar_depth, grasp_pixels
 
 from robot.calibration import Calibration
 from robot.pose import PoseError, backproject_plane, grasp_to_pose, pixel_rays, project
@@ -47,15 +48,6 @@ def test_point_behind_camera_is_nan(sim_calib):
         backproject_plane(sim_calib.camera, t, np.array([[320.0, 240.0]]), 0.5)
 
 
-def _grasp_pixels(calib, t, centre, closing_yaw, opening):
-    """Image rectangle of a grasp whose fingers are ``opening`` apart along ``closing_yaw`` in base."""
-    d = np.array([math.cos(closing_yaw), math.sin(closing_yaw), 0.0]) * opening / 2
-    f = project(calib.camera, t, np.array([centre - d, centre + d]))
-    c = project(calib.camera, t, centre[None])[0]
-    v = f[1] - f[0]
-    return np.array([c[0], c[1], np.linalg.norm(v), 20.0, math.atan2(-v[1], v[0])])
-
-
 @pytest.mark.parametrize("tilt_deg", [0.0, 35.0])
 def test_yaw_and_opening_from_finger_points_on_tilted_camera(sim_calib, tilt_deg):
     data = sim_calib.model_dump()
@@ -64,7 +56,7 @@ def test_yaw_and_opening_from_finger_points_on_tilted_camera(sim_calib, tilt_deg
     calib = Calibration.model_validate(data)
     centre = np.array([0.76, 0.30, -0.2])
     for yaw in np.linspace(-1.4, 1.4, 8):
-        rect = _grasp_pixels(calib, t, centre, yaw, 0.04)
+        rect = grasp_pixels(calib, t, centre, yaw, 0.04)
         pose = grasp_to_pose(rect, calib, t)
         # (perspective: the image midpoint of the fingers is not exactly the projected 3-D midpoint)
         assert pose.opening == pytest.approx(0.04, abs=1e-4)
@@ -76,7 +68,7 @@ def test_yaw_and_opening_from_finger_points_on_tilted_camera(sim_calib, tilt_deg
         assert -math.pi / 2 <= pose.yaw < math.pi / 2
     # the naive image angle is wrong on a tilted camera: the finger-point yaw is not
     if tilt_deg:
-        rect = _grasp_pixels(calib, t, centre, 0.7, 0.04)
+        rect = grasp_pixels(calib, t, centre, 0.7, 0.04)
         naive = rect[4]
         closing = pose_closing(grasp_to_pose(rect, calib, t))
         assert abs(closing - 0.7) < 1e-3 and abs(abs(naive) - 0.7) > 0.01
@@ -98,7 +90,7 @@ def test_depth_gives_surface_height_and_clamps_to_table(sim_calib):
     depth_to_plane = (top - t[2, 3]) / rays[:, 2]  # ray length scale = optical-axis depth (rays have z_cam = 1)
     depth = depth_to_plane.reshape(h, w).astype(np.float32)
     centre = np.array([0.75, 0.33, top])
-    rect = _grasp_pixels(calib, t, centre, 0.3, 0.03)
+    rect = grasp_pixels(calib, t, centre, 0.3, 0.03)
     pose = grasp_to_pose(rect, calib, t, depth=depth)
     assert pose.depth_source == "depth"
     assert pose.surface_z == pytest.approx(top, abs=1e-3)  # nearest surface of the patch
@@ -123,23 +115,6 @@ def test_pose_stamped_shape(sim_calib):
     np.testing.assert_allclose([q["x"], q["y"], q["z"], q["w"]], quat_from_euler(math.pi, 0, pose.yaw), atol=1e-12)
 
 
-def _bar_depth(calib, t, centre, width, height, closing_yaw, length=0.1):
-    """Optical-axis depth (H, W) of the table with a bar on it: ``width`` along ``closing_yaw``, ``height``
-    tall, ``length`` across (each pixel's ray meets the bar's top if it lands inside its footprint)."""
-    h, w = calib.camera.height, calib.camera.width
-    u, v = np.meshgrid(np.arange(w), np.arange(h))
-    rays = pixel_rays(calib.camera, np.column_stack([u.ravel(), v.ravel()])) @ t[:3, :3].T
-    axis = np.array([math.cos(closing_yaw), math.sin(closing_yaw)])
-    across = np.array([-axis[1], axis[0]])
-    scale = np.full(len(rays), np.nan)
-    for z in (calib.table_height + height, calib.table_height):  # top first, then the table around it
-        s = (z - t[2, 3]) / rays[:, 2]
-        xy = t[:2, 3] + s[:, None] * rays[:, :2] - centre[:2]
-        on = (np.abs(xy @ axis) <= width / 2) & (np.abs(xy @ across) <= length / 2) if z > calib.table_height else True
-        scale = np.where(np.isnan(scale) & on, s, scale)
-    return scale.reshape(h, w).astype(np.float32)
-
-
 @pytest.mark.parametrize(("width", "height", "held"), [(0.03, 0.02, True), (0.01, 0.02, False), (0.03, 0.004, False)])
 def test_held_width_sees_what_the_fingers_would_close_on(sim_calib, width, height, held):
     from robot.safety import SafetyError, check_pose
@@ -147,8 +122,8 @@ def test_held_width_sees_what_the_fingers_would_close_on(sim_calib, width, heigh
     calib = sim_calib
     t = calib.base_from_camera()
     centre = np.array([0.75, 0.33, calib.table_height + height])
-    depth = _bar_depth(calib, t, centre, width, height, 0.4)
-    rect = _grasp_pixels(calib, t, centre, 0.4, width + 0.02)
+    depth = bar_depth(calib, t, centre, width, height, 0.4)
+    rect = grasp_pixels(calib, t, centre, 0.4, width + 0.02)
     pose = grasp_to_pose(rect, calib, t, depth=depth)
     # a 4 mm blade lies below the fingertips (table clearance 6 mm): nothing between the jaws
     expected = width if height > calib.gripper.table_clearance else 0.0
@@ -172,8 +147,8 @@ def test_landing_height_sees_where_the_fingers_come_down(sim_calib, width, rect_
     t = calib.base_from_camera()
     height = 0.02
     centre = np.array([0.75, 0.33, calib.table_height + height])
-    depth = _bar_depth(calib, t, centre, width, height, 0.4)
-    pose = grasp_to_pose(_grasp_pixels(calib, t, centre, 0.4, rect_width), calib, t, depth=depth)
+    depth = bar_depth(calib, t, centre, width, height, 0.4)
+    pose = grasp_to_pose(grasp_pixels(calib, t, centre, 0.4, rect_width), calib, t, depth=depth)
     expected = calib.table_height + (height if lands_on_it else 0.0)
     assert pose.landing_z == pytest.approx(expected, abs=0.002)
     assert pose.to_json()["landing_z"] == pytest.approx(pose.landing_z, abs=1e-4)
@@ -183,4 +158,41 @@ def test_landing_height_sees_where_the_fingers_come_down(sim_calib, width, rect_
     else:
         check_pose(pose, calib)
     assert pose.shifted(0.1).landing_z == pose.landing_z
-    assert grasp_to_pose(_grasp_pixels(calib, t, centre, 0.4, rect_width), calib, t).landing_z is None
+    assert grasp_to_pose(grasp_pixels(calib, t, centre, 0.4, rect_width), calib, t).landing_z is None
+
+
+@pytest.mark.parametrize(("length", "outcome"), [(0.04, "held"), (0.09, "too long"), (0.3, None)])
+def test_a_bar_too_thin_across_is_turned_to_close_along_it(sim_calib, length, outcome):
+    """A 12 mm wide bar, 15 mm tall: across it the jaws close on less than the 16 mm closed gap.  Turned a
+    quarter turn about a centre 8 mm off the bar's middle, a 40 mm bar is grasped end to end, centred on it;
+    a 90 mm bar is longer than the gripper opens (the check refuses it); a bar running past the widest opening
+    on both sides is not turned at all."""
+    from robot.pose import turned_grasp
+    from robot.safety import SafetyError, check_pose
+
+    calib = sim_calib
+    t = calib.base_from_camera()
+    height, width, closing = 0.015, 0.012, 0.4
+    middle = np.array([0.75, 0.33, calib.table_height + height])
+    along = np.array([-math.sin(closing), math.cos(closing), 0.0])
+    depth = bar_depth(calib, t, middle, width, height, closing, length=length)
+    rect = grasp_pixels(calib, t, middle + 0.008 * along, closing, width + 0.02)
+    pose = grasp_to_pose(rect, calib, t, depth=depth)
+    with pytest.raises(SafetyError, match="closes to 16.0 mm"):
+        check_pose(pose, calib)
+    reach_px = calib.gripper.max_opening * rect[2] / pose.opening
+    turned = turned_grasp(rect, depth, calib.camera, t, float(pose.position[2]), reach_px)
+    if outcome is None:
+        assert turned is None
+        return
+    assert turned[3] == rect[3]  # the jaw size is kept
+    new = grasp_to_pose(turned, calib, t, depth=depth)
+    if outcome == "too long":
+        with pytest.raises(SafetyError, match="outside the gripper range"):
+            check_pose(new, calib)
+    else:
+        check_pose(new, calib)
+    assert new.opening == pytest.approx(length, abs=0.003)
+    assert new.held_width == pytest.approx(length, abs=0.003)
+    np.testing.assert_allclose(new.position[:2], middle[:2], atol=0.002)
+    assert abs((new.yaw - pose.yaw) % math.pi - math.pi / 2) < math.radians(2)
