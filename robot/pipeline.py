@@ -4,8 +4,9 @@ service result -> **select** grasps in the rule's order (:mod:`robot.selection`)
 gripper pose in ``base`` (:func:`robot.pose.grasp_to_pose`, the frame's depth or the table plane) -> **check**
 it (:mod:`robot.safety`; an opening outside the gripper's range or a pose outside the workspace moves on to
 the rule's next grasp, so one infeasible grasp does not refuse a pick another grasp can make; when every grasp
-is refused, the first one too thin across for the closed gap that passes the checks turned a quarter turn,
-:func:`robot.pose.turned_grasp`, is taken: a bar held end to end) -> **plan**
+is refused, the first one that passes the checks once fitted to the material it closes across is taken,
+:func:`robot.pose.fitted_grasp`: turned a quarter turn if it was too thin across for the closed gap, at its
+own angle if it opened wider than the gripper) -> **plan**
 every IK (:func:`robot.pick.plan_pick`) -> **execute** (:func:`robot.pick.execute_pick`).
 
 :func:`attempt_pick` runs the steps and returns a :class:`PickAttempt` saying where it stopped; nothing
@@ -28,7 +29,7 @@ from robot.backends.base import MOVE_TIMEOUT_S, BaxterBackend
 from robot.calibration import Calibration, CalibrationError
 from robot.detections import GraspCandidates
 from robot.pick import PickError, PickPlan, PickReport, execute_pick, plan_pick
-from robot.pose import GripperPose, PoseError, grasp_to_pose, turned_grasp
+from robot.pose import GripperPose, PoseError, fitted_grasp, grasp_to_pose
 from robot.safety import SafetyError, check_age, check_pose
 from robot.selection import Selected, SelectionRule, rank_grasps
 from robot.sources import CapturedFrame
@@ -50,7 +51,8 @@ MOTION_FAILED = "motion_failed"  # a step of the executed sequence failed
 LOCATED = "located"  # posed and checked: what planning starts from (never a final stage)
 PLANNED = "planned"  # plan only: every IK solved, nothing moved
 EXECUTED = "executed"  # the whole sequence ran
-TURNED = "turned"  # a selected grasp's reason once turned a quarter turn (_turned)
+# A selected grasp's reason once refitted (_refitted): turned a quarter turn, or fitted at its own angle
+TURNED, FITTED = "turned", "fitted"
 STOPS_BEFORE_MOTION = (NO_GRASP, POSE_ERROR, REFUSED)
 STOPS_IN_MOTION = (NO_IK, MOTION_FAILED)  # no_ik: nothing moved either, but the pick failed, not refused
 
@@ -126,22 +128,26 @@ def _locate(
     return PickAttempt(LOCATED, "", sel, pose)
 
 
-def _turned(
+def _refitted(
     refused: Sequence[PickAttempt], frame: CapturedFrame, calib: Calibration, failed: Sequence[GripperPose]
 ) -> PickAttempt | None:
-    """The first of the ``refused`` grasps (rule order) that was too thin across for the closed gap and, a
-    quarter turn about its centre (:func:`robot.pose.turned_grasp`), passes every check; ``None`` if none does."""
+    """The first of the ``refused`` grasps (rule order) that passes every check once fitted to the material it
+    closes across (:func:`robot.pose.fitted_grasp`): turned if it was too thin across for the closed gap, at its
+    own angle if it opened wider than the gripper; ``None`` if none does."""
     g = calib.gripper
     for attempt in refused:
         pose, sel = attempt.pose, attempt.selected
-        if pose is None or sel is None or pose.held_width is None or pose.held_width >= g.min_opening:
+        if pose is None or sel is None or pose.held_width is None:  # no depth: nothing to fit to
+            continue
+        thin, wide = pose.held_width < g.min_opening, pose.opening > g.max_opening
+        if not (thin or wide):
             continue
         reach_px = g.max_opening * sel.rect[2] / max(pose.opening, 1e-9)  # the widest opening, in pixels
-        rect = turned_grasp(sel.rect, frame.depth, calib.camera, calib.base_from_camera(frame.endpoint_pose),
-                            float(pose.position[2]), reach_px)
+        rect = fitted_grasp(sel.rect, frame.depth, calib.camera, calib.base_from_camera(frame.endpoint_pose),
+                            float(pose.position[2]), reach_px, turn=thin)
         if rect is None:
             continue
-        located = _locate(replace(sel, rect=rect, reason=TURNED), frame, calib, True, failed)
+        located = _locate(replace(sel, rect=rect, reason=TURNED if thin else FITTED), frame, calib, True, failed)
         if located.stage == LOCATED:
             return located
     return None
@@ -175,7 +181,7 @@ def attempt_pick(
             break
         tried.append(located)
     else:
-        located = _turned(tried, frame, calib, failed)
+        located = _refitted(tried, frame, calib, failed)
         if located is None:
             first = tried[0]
             more = f" (nor any of the other {len(candidates) - 1} qualifying grasps)" if len(candidates) > 1 else ""
@@ -183,7 +189,7 @@ def attempt_pick(
     sel, pose = located.selected, located.pose
     if tried:
         LOG.info("grasp %d skipped (%s): acting on grasp %d%s", tried[0].selected.index, tried[0].reason,
-                 sel.index, " turned a quarter turn" if sel.reason == TURNED else "")
+                 sel.index, f" ({sel.reason})" if sel.reason in (TURNED, FITTED) else "")
     try:
         plan = plan_pick(robot, pose, calib)
     except PickError as e:

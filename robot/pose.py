@@ -15,7 +15,8 @@ gripper's closed gap: the fingers would close on air (a spanner handle narrower 
 lower than the fingertips).  It also says how high the surface is where each finger comes down
 (``landing_z``: beyond the rectangle's ends, where the opened fingers are): a finger landing on a hammer's
 head or on a neighbour would stop the descent, so :func:`robot.safety.check_pose` refuses such a grasp.
-:func:`turned_grasp` fits a grasp refused as too thin across to the material a quarter turn from it.
+:func:`fitted_grasp` fits a refused grasp to the material it closes across: one too thin across, turned a
+quarter turn (a bar held end to end); one opened wider than the gripper, at its own angle.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ __all__ = [
     "backproject_plane",
     "held_width",
     "landing_height",
-    "turned_grasp",
+    "fitted_grasp",
     "grasp_to_pose",
 ]
 
@@ -269,26 +270,29 @@ def landing_height(
     return max(tops) if tops else None
 
 
-def turned_grasp(
+def fitted_grasp(
     rect: np.ndarray,
     depth: np.ndarray,
     camera: CameraSpec,
     base_from_camera: np.ndarray,
     tip_z: float,
     reach_px: float,
+    turn: bool = False,
 ) -> np.ndarray | None:
-    """``rect`` (5,) a quarter turn about its centre, fitted to the material it would then close across: the
-    run of pixels standing at or above ``tip_z`` (base) along the new closing line through the centre, on each
-    of the jaw lines, up to ``reach_px`` either side.  The turned rectangle spans the union of those runs and
+    """``rect`` (5,), a quarter turn about its centre if ``turn``, fitted to the material it then closes across:
+    the run of pixels standing at or above ``tip_z`` (base) along the closing line through the centre, on each
+    of the jaw lines, up to ``reach_px`` either side.  The fitted rectangle spans the union of those runs and
     is centred on it, jaw size unchanged; ``None`` where no jaw line has material at the centre or a run goes
     past the reach.
 
-    For a grasp refused as too thin across (``held_width`` below the closed gap): a bar narrower than the gap
-    may still be held end to end.  Whether the turned grasp is feasible is :func:`robot.safety.check_pose`'s.
+    For a grasp refused as too thin across (``held_width`` below the closed gap, ``turn``: a bar narrower than
+    the gap may still be held end to end) or opened wider than the gripper (a net's opening wider than the
+    part it closes on).  Whether the fitted grasp is feasible is :func:`robot.safety.check_pose`'s.
     """
     cx, cy, _, h, theta = np.asarray(rect, dtype=np.float64).reshape(5)
-    turned = float((theta + math.pi) % math.pi - math.pi / 2)  # theta + pi/2, wrapped to [-pi/2, pi/2)
-    u, v = _image_axes(turned)
+    if turn:
+        theta = float((theta + math.pi) % math.pi - math.pi / 2)  # theta + pi/2, wrapped to [-pi/2, pi/2)
+    u, v = _image_axes(theta)
     t = np.arange(-math.ceil(reach_px), math.ceil(reach_px) + 1, dtype=np.float64)
     centre = len(t) // 2
     lo, hi = math.inf, -math.inf
@@ -305,7 +309,7 @@ def turned_grasp(
     if lo > hi:
         return None
     mid = (lo + hi) / 2
-    return np.array([cx + mid * u[0], cy + mid * u[1], hi - lo + 1.0, h, turned])
+    return np.array([cx + mid * u[0], cy + mid * u[1], hi - lo + 1.0, h, theta])
 
 
 def grasp_to_pose(

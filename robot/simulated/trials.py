@@ -12,7 +12,7 @@ import numpy as np
 from robot.backends.base import BaxterBackend
 from robot.calibration import Calibration
 from robot.detections import GraspCandidates
-from robot.pipeline import STOPS_BEFORE_MOTION, TURNED, PickAttempt, pick_until_held
+from robot.pipeline import FITTED, STOPS_BEFORE_MOTION, TURNED, PickAttempt, pick_until_held
 from robot.selection import SelectionRule
 from robot.sources import CapturedFrame, FrameSource
 from robot.streaming import ServiceUnavailable
@@ -61,13 +61,13 @@ class TimedService:
 
 
 def grasp_record(attempt: PickAttempt) -> dict:
-    """The chosen grasp as an attempt's record shows it: its score, the pose's opening, ``turned`` where the
-    pipeline turned it a quarter turn (:data:`robot.pipeline.TURNED`)."""
+    """The chosen grasp as an attempt's record shows it: its score, the pose's opening, ``refit`` where the
+    pipeline refitted it (:data:`robot.pipeline.TURNED` or :data:`robot.pipeline.FITTED`)."""
     out: dict = {}
     if attempt.selected is not None:
         out["score"] = round(attempt.selected.score, 4)
-        if attempt.selected.reason == TURNED:
-            out["turned"] = True
+        if attempt.selected.reason in (TURNED, FITTED):
+            out["refit"] = attempt.selected.reason
     if attempt.pose is not None:
         out["opening_m"] = round(attempt.pose.opening, 4)
     return out

@@ -10,7 +10,7 @@ from robot_testlib import bar_depth, grasp_pixels
 
 from robot.backends.dryrun import DryRunBackend
 from robot.detections import GraspCandidates
-from robot.pipeline import EXECUTED, NO_GRASP, PLANNED, REFUSED, TURNED, attempt_pick, pick_until_held
+from robot.pipeline import EXECUTED, FITTED, NO_GRASP, PLANNED, REFUSED, TURNED, attempt_pick, pick_until_held
 from robot.selection import SelectionRule
 from robot.sources import CapturedFrame
 
@@ -49,25 +49,30 @@ def test_refused_when_no_grasp_is_feasible(sim_calib):
     assert a.selected.index == 0 and not robot.commands
 
 
-@pytest.mark.parametrize(("length", "turned"), [(0.04, True), (0.3, False)])
-def test_a_bar_too_thin_across_for_every_grasp_is_picked_end_to_end(sim_calib, length, turned):
+@pytest.mark.parametrize(
+    ("width", "length", "opening", "refit"),
+    [(0.012, 0.04, 0.032, TURNED), (0.012, 0.3, 0.032, None), (0.03, 0.05, 0.062, FITTED)],
+)
+def test_a_pick_every_grasp_of_which_is_refused_takes_one_fitted_to_the_object(sim_calib, width, length, opening,
+                                                                               refit):
     """The service's only grasp closes across a 12 mm bar (under the 16 mm closed gap): the pipeline turns it a
-    quarter turn and acts on it if the bar fits the gripper end to end, else refuses for the thin bar."""
+    quarter turn and acts on it if the bar fits the gripper end to end, else refuses for the thin bar.  A grasp
+    opened wider than the gripper on a 30 mm block is fitted to the block at its own angle."""
     calib = sim_calib
     t = calib.base_from_camera()
-    height, width, closing = 0.015, 0.012, 0.4
+    height, closing = 0.015, 0.4
     middle = np.array([0.75, 0.33, calib.table_height + height])
-    rect = grasp_pixels(calib, t, middle, closing, width + 0.02)
+    rect = grasp_pixels(calib, t, middle, closing, opening)
     det = GraspCandidates(frame_id=1, capture_time_ns=time.time_ns(), rects=rect[None], scores=np.array([0.9]),
                           width=640, height=480)
     frame = CapturedFrame(image=np.zeros((480, 640, 3), np.uint8), stamp_ns=time.time_ns(), frame_id=1,
                           depth=bar_depth(calib, t, middle, width, height, closing, length=length))
     a = attempt_pick(DryRunBackend(), det, frame, calib, SelectionRule(), True, plan_only=True)
-    if turned:
-        assert a.stage == PLANNED and a.selected.reason == TURNED and a.selected.index == 0
-        assert a.pose.opening == pytest.approx(length, abs=0.003)
-    else:
+    if refit is None:
         assert a.stage == REFUSED and "closes to 16.0 mm" in a.reason
+        return
+    assert a.stage == PLANNED and a.selected.reason == refit and a.selected.index == 0
+    assert a.pose.opening == pytest.approx(length if refit == TURNED else width, abs=0.003)
 
 
 def test_stale_results_and_empty_selections_stop_before_anything(sim_calib):

@@ -167,7 +167,7 @@ def test_a_bar_too_thin_across_is_turned_to_close_along_it(sim_calib, length, ou
     quarter turn about a centre 8 mm off the bar's middle, a 40 mm bar is grasped end to end, centred on it;
     a 90 mm bar is longer than the gripper opens (the check refuses it); a bar running past the widest opening
     on both sides is not turned at all."""
-    from robot.pose import turned_grasp
+    from robot.pose import fitted_grasp
     from robot.safety import SafetyError, check_pose
 
     calib = sim_calib
@@ -181,7 +181,7 @@ def test_a_bar_too_thin_across_is_turned_to_close_along_it(sim_calib, length, ou
     with pytest.raises(SafetyError, match="closes to 16.0 mm"):
         check_pose(pose, calib)
     reach_px = calib.gripper.max_opening * rect[2] / pose.opening
-    turned = turned_grasp(rect, depth, calib.camera, t, float(pose.position[2]), reach_px)
+    turned = fitted_grasp(rect, depth, calib.camera, t, float(pose.position[2]), reach_px, turn=True)
     if outcome is None:
         assert turned is None
         return
@@ -196,3 +196,28 @@ def test_a_bar_too_thin_across_is_turned_to_close_along_it(sim_calib, length, ou
     assert new.held_width == pytest.approx(length, abs=0.003)
     np.testing.assert_allclose(new.position[:2], middle[:2], atol=0.002)
     assert abs((new.yaw - pose.yaw) % math.pi - math.pi / 2) < math.radians(2)
+
+
+def test_a_grasp_opened_wider_than_the_gripper_is_fitted_to_the_part_it_closes_on(sim_calib):
+    """A 62 mm opening (the gripper opens 57.6 mm) on a 30 mm block: fitted at its own angle, it closes across
+    the block from the block's middle."""
+    from robot.pose import fitted_grasp
+    from robot.safety import SafetyError, check_pose
+
+    calib = sim_calib
+    t = calib.base_from_camera()
+    height, width, closing = 0.02, 0.03, -0.7
+    middle = np.array([0.75, 0.33, calib.table_height + height])
+    across = np.array([math.cos(closing), math.sin(closing), 0.0])
+    depth = bar_depth(calib, t, middle, width, height, closing, length=0.05)
+    rect = grasp_pixels(calib, t, middle + 0.006 * across, closing, 0.062)
+    pose = grasp_to_pose(rect, calib, t, depth=depth)
+    with pytest.raises(SafetyError, match="outside the gripper range"):
+        check_pose(pose, calib)
+    reach_px = calib.gripper.max_opening * rect[2] / pose.opening
+    fitted = fitted_grasp(rect, depth, calib.camera, t, float(pose.position[2]), reach_px)
+    assert fitted[4] == pytest.approx(rect[4]) and fitted[3] == rect[3]
+    new = grasp_to_pose(fitted, calib, t, depth=depth)
+    check_pose(new, calib)
+    assert new.opening == pytest.approx(width, abs=0.003)
+    np.testing.assert_allclose(new.position[:2], middle[:2], atol=0.002)
