@@ -150,6 +150,8 @@ class PickSpec(_Strict):
     attempts: int = Field(default=1, ge=1)
     # joint speed ratio (the SDK's, default 0.3) from the close to the release: lift and carry slowly (None: as is)
     carry_speed_ratio: float | None = Field(default=None, gt=0, le=1)
+    # when every grasp is refused, refit the ones too thin across or too wide to the object (robot.pipeline)
+    refit: bool = False
 
 
 class CheckPoint(_Strict):

@@ -123,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the calibration's pick.carry_speed_ratio; 0.3, the SDK's default, moves as the rest of the pick)",
     )
     pick.add_argument(
+        "--refit", action=argparse.BooleanOptionalAction, default=None,
+        help="when every grasp is refused, try them fitted to the object (default: the calibration's pick.refit)",
+    )
+    pick.add_argument(
         "--absent",
         type=float,
         default=ABSENT_TOOL_FRACTION,
@@ -263,8 +267,9 @@ def _with_frame_scale(s: RobotSettings, calib: Calibration) -> RobotSettings:
 
 
 def _with_pick_flags(calib: Calibration, args: argparse.Namespace) -> Calibration:
-    """The calibration with ``--attempts`` / ``--carry-speed-ratio`` in its ``pick`` section, validated there."""
-    update = {"attempts": args.attempts, "carry_speed_ratio": args.carry_speed_ratio}
+    """The calibration with ``--attempts`` / ``--carry-speed-ratio`` / ``--[no-]refit`` in its ``pick`` section,
+    validated there."""
+    update = {"attempts": args.attempts, "carry_speed_ratio": args.carry_speed_ratio, "refit": args.refit}
     update = {k: v for k, v in update.items() if v is not None}
     if not update:
         return calib

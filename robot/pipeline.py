@@ -4,9 +4,9 @@ service result -> **select** grasps in the rule's order (:mod:`robot.selection`)
 gripper pose in ``base`` (:func:`robot.pose.grasp_to_pose`, the frame's depth or the table plane) -> **check**
 it (:mod:`robot.safety`; an opening outside the gripper's range or a pose outside the workspace moves on to
 the rule's next grasp, so one infeasible grasp does not refuse a pick another grasp can make; when every grasp
-is refused, the first one that passes the checks once fitted to the material it closes across is taken,
-:func:`robot.pose.fitted_grasp`: turned a quarter turn if it was too thin across for the closed gap, at its
-own angle if it opened wider than the gripper) -> **plan**
+is refused and ``pick.refit`` is on, the first one that passes the checks once fitted to the material it
+closes across is taken, :func:`robot.pose.fitted_grasp`: turned a quarter turn if it was too thin across for
+the closed gap, at its own angle if it opened wider than the gripper) -> **plan**
 every IK (:func:`robot.pick.plan_pick`) -> **execute** (:func:`robot.pick.execute_pick`).
 
 :func:`attempt_pick` runs the steps and returns a :class:`PickAttempt` saying where it stopped; nothing
@@ -181,7 +181,7 @@ def attempt_pick(
             break
         tried.append(located)
     else:
-        located = _refitted(tried, frame, calib, failed)
+        located = _refitted(tried, frame, calib, failed) if calib.pick.refit else None
         if located is None:
             first = tried[0]
             more = f" (nor any of the other {len(candidates) - 1} qualifying grasps)" if len(candidates) > 1 else ""

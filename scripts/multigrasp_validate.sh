@@ -3,7 +3,7 @@
 # the held-out scenes and objects): the six tools on validation tool scenes (seeds 1-2 x 30 trials from scene 50000,
 # two services side by side) and random_urdfs 800-899 (seeds 100-101 x 30).  About 15 min on 2 cores.
 # Usage: bash scripts/multigrasp_validate.sh MODELS OUT     (MODELS: a models folder; writes OUT/tools/, OUT/objects-sS.json;
-# ATTEMPTS=N / CARRY=R for robot pick --attempts / --carry-speed-ratio)
+# ATTEMPTS=N / CARRY=R / NO_REFIT=1 for robot pick --attempts / --carry-speed-ratio / --no-refit)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -20,7 +20,7 @@ svc=$!
 trap 'kill $svc 2>/dev/null || true' EXIT
 for s in 100 101; do
   "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
-      ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} --service 127.0.0.1:50313 \
+      ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} ${NO_REFIT:+--no-refit} --service 127.0.0.1:50313 \
       --objects validation --trials 30 --seed "$s" --report "$out/objects-s$s.json" > /dev/null 2> "$out/objects-s$s.log"
 done
 "$PY" - "$out" <<'PY'

@@ -4,7 +4,7 @@
 # its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in docs/figures/robot-cell/
 # and docs/figures/robot-pick-sim.json.
 # Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory; SETS="name:models-folder ..." for other
-# model sets, SUMMARY=file for the summary's path, ATTEMPTS=N / CARRY=R for robot pick --attempts / --carry-speed-ratio)
+# model sets, SUMMARY=file for the summary's path, ATTEMPTS=N / CARRY=R / NO_REFIT=1 for robot pick --attempts / --carry-speed-ratio / --no-refit)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -23,7 +23,7 @@ for set in $SETS; do
   trap 'kill $svc 2>/dev/null || true' EXIT
   for s in "${seeds[@]}"; do
     "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
-        ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} --service 127.0.0.1:50991 \
+        ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} ${NO_REFIT:+--no-refit} --service 127.0.0.1:50991 \
         --trials "$TRIALS" --seed "$s" --report "runs/robot-cell/$name-s$s.json" > /dev/null
   done
   kill $svc; wait $svc 2>/dev/null || true

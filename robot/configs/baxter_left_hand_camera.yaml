@@ -35,6 +35,7 @@ pick:
   max_age_s: 0.5
   attempts: 3         # picks on fresh frames while nothing is held after the lift (chosen in the simulated cell)
   carry_speed_ratio: 0.1  # lift and carry at a third of the SDK's default 0.3 (chosen on validation scenes)
+  refit: true         # every grasp refused: turn the too thin ones, fit the too wide ones (chosen on the simulated cell's validation objects)
   handover:           # where the object is offered after the lift
     translation: [0.70, 0.55, 0.15]
     quaternion: [0.0, 1.0, 0.0, 0.0]

@@ -30,8 +30,9 @@ pick:
   hover_height: 0.15
   lift_height: 0.15
   max_age_s: 5.0      # the renderer and a CPU service are slow; a real cell uses ~0.5 s
-  attempts: 3         # picks on fresh frames while nothing is held after the lift (chosen on validation objects)
+  attempts: 3         # picks on fresh frames while nothing is held after the lift (chosen on the simulated cell's validation objects)
   carry_speed_ratio: 0.1  # lift and carry at a third of the SDK's default 0.3 (chosen on validation scenes)
+  refit: true         # every grasp refused: turn the too thin ones, fit the too wide ones (chosen on the simulated cell's validation objects)
 check_points:         # surveyed points; --sim renders a marker at each and finds it in the image
   - {name: centre, base: [0.75, 0.32, -0.20]}
   - {name: near-left, base: [0.68, 0.38, -0.20]}

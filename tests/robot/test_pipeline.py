@@ -67,6 +67,9 @@ def test_a_pick_every_grasp_of_which_is_refused_takes_one_fitted_to_the_object(s
                           width=640, height=480)
     frame = CapturedFrame(image=np.zeros((480, 640, 3), np.uint8), stamp_ns=time.time_ns(), frame_id=1,
                           depth=bar_depth(calib, t, middle, width, height, closing, length=length))
+    off = calib.model_copy(update={"pick": calib.pick.model_copy(update={"refit": False})})
+    a = attempt_pick(DryRunBackend(), det, frame, off, SelectionRule(), True, plan_only=True)
+    assert a.stage == REFUSED  # pick.refit off: every grasp refused is the pick refused
     a = attempt_pick(DryRunBackend(), det, frame, calib, SelectionRule(), True, plan_only=True)
     if refit is None:
         assert a.stage == REFUSED and "closes to 16.0 mm" in a.reason

@@ -61,6 +61,15 @@ def test_a_pick_flag_outside_its_range_is_a_clear_error(caplog, flag, value, fie
     assert f"pick: {field}:" in caplog.text
 
 
+@pytest.mark.parametrize(("flags", "refit"), [([], True), (["--no-refit"], False), (["--refit"], True)])
+def test_the_refit_flag_overrides_the_calibration(sim_calib, flags, refit):
+    from robot.cli import _with_pick_flags, build_parser
+
+    args = build_parser().parse_args(["pick", "--config", SIM_YAML, *flags])
+    assert sim_calib.pick.refit  # the simulated cell ships refitted grasps on
+    assert _with_pick_flags(sim_calib, args).pick.refit is refit
+
+
 @pytest.fixture
 def images(tmp_path):
     d = tmp_path / "frames"
