@@ -2,18 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
+import runpy
 from pathlib import Path
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "edge_margin.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("edge_margin", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _row(scene: int, in_view: list[str], detections: list[list]) -> dict:
@@ -34,7 +27,7 @@ def test_a_confusion_at_the_border_sets_the_threshold_until_the_margin_drops_it(
     report = tmp_path / "report.json"
     report.write_text(json.dumps({"scenes": "test", "rows": rows}))
     out = tmp_path / "out.json"
-    _module().main([str(report), "--split", "60000", "--margins", "10", "--out", str(out)])
+    runpy.run_path(str(SCRIPT))["main"]([str(report), "--split", "60000", "--margins", "10", "--out", str(out)])
     none, margin = json.loads(out.read_text())["rows"]
     assert none["margin_px"] is None and none["thresholds"]["spanner"] == 0.91
     assert none["recall_fresh"]["spanner"] == 0.0 and none["false_found_fresh"]["spanner"] == 0
