@@ -174,7 +174,7 @@ def attempt_pick(
         check_age(det.age_s(), calib.pick.max_age_s)
     except SafetyError as e:
         return PickAttempt(REFUSED, str(e), candidates[0])
-    tried = []
+    tried: list[PickAttempt] = []
     for sel in candidates:  # the rule's choice, else its best runner-up the gripper and workspace allow
         located = _locate(sel, frame, calib, use_depth, failed)
         if located.stage == LOCATED:

@@ -198,13 +198,15 @@ def _depth_m(depth: np.ndarray, camera: CameraSpec, pixels: np.ndarray) -> np.nd
     return out
 
 
-def _heights(depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """Base z (N,) of what the depth image shows at ``pixels`` (N, 2); NaN where it shows nothing valid."""
+def _base_points(
+    depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, pixels: np.ndarray
+) -> np.ndarray:
+    """The points (N, 3) in base that the depth shows at ``pixels`` (N, 2), row by row; NaN where it is invalid."""
     z = _depth_m(depth, camera, pixels)
-    out = np.full(len(pixels), np.nan)
+    out = np.full((len(pixels), 3), np.nan)
     ok = np.isfinite(z)
     if ok.any():
-        out[ok] = apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])[:, 2]
+        out[ok] = apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])
     return out
 
 
@@ -212,11 +214,8 @@ def _surface_points(
     depth: np.ndarray, camera: CameraSpec, base_from_camera: np.ndarray, pixels: np.ndarray
 ) -> np.ndarray:
     """The points (M, 3) in base that the valid depth shows at ``pixels`` (N, 2); invalid pixels are dropped."""
-    z = _depth_m(depth, camera, pixels)
-    ok = np.isfinite(z)
-    if not ok.any():
-        return np.zeros((0, 3))
-    return apply_transform(base_from_camera, pixel_rays(camera, pixels[ok]) * z[ok, None])
+    points = _base_points(depth, camera, base_from_camera, pixels)
+    return points[np.isfinite(points[:, 2])]
 
 
 def held_width(
@@ -297,7 +296,7 @@ def fitted_grasp(
     centre = len(t) // 2
     lo, hi = math.inf, -math.inf
     for f in JAW_LINES:
-        z = _heights(depth, camera, base_from_camera, np.array([cx, cy]) + f * h * v + t[:, None] * u)
+        z = _base_points(depth, camera, base_from_camera, np.array([cx, cy]) + f * h * v + t[:, None] * u)[:, 2]
         material = z >= tip_z  # NaN compares False: a hole ends the run
         if not material[centre]:
             continue
