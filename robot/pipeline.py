@@ -2,12 +2,13 @@
 
 service result -> **select** grasps in the rule's order (:mod:`robot.selection`) -> **locate** the first:
 gripper pose in ``base`` (:func:`robot.pose.grasp_to_pose`, the frame's depth or the table plane) -> **check**
-it (:mod:`robot.safety`; an opening outside the gripper's range or a pose outside the workspace moves on to
-the rule's next grasp, so one infeasible grasp does not refuse a pick another grasp can make; when every grasp
-is refused and ``pick.refit`` is on, the first one that passes the checks once fitted to the material it
-closes across is taken, :func:`robot.pose.fitted_grasp`: turned a quarter turn if it was too thin across for
-the closed gap, at its own angle if it opened wider than the gripper) -> **plan**
-every IK (:func:`robot.pick.plan_pick`) -> **execute** (:func:`robot.pick.execute_pick`).
+it (:mod:`robot.safety`) -> **plan** every IK (:func:`robot.pick.plan_pick`) -> **execute**
+(:func:`robot.pick.execute_pick`).  A grasp that fails the checks or has no IK solution (an opening outside the
+gripper's range, a pose outside the workspace or out of the arm's reach) moves on to the rule's next grasp, so
+one infeasible grasp does not refuse a pick another grasp can make.  When every grasp fails and ``pick.refit``
+is on, the first refused one that passes once fitted to the material it closes across is taken
+(:func:`robot.pose.fitted_grasp`: turned a quarter turn if it was too thin across for the closed gap, at its own
+angle if it opened wider than the gripper).
 
 :func:`attempt_pick` runs the steps and returns a :class:`PickAttempt` saying where it stopped; nothing
 before ``execute`` moves the arm.  :func:`pick_until_held` repeats it on fresh frames (``pick.attempts``) while
@@ -48,7 +49,7 @@ POSE_ERROR = "pose_error"  # the grasp could not be turned into a gripper pose
 REFUSED = "refused"  # a safety check failed
 NO_IK = "no_ik"  # a pose of the sequence has no IK solution
 MOTION_FAILED = "motion_failed"  # a step of the executed sequence failed
-LOCATED = "located"  # posed and checked: what planning starts from (never a final stage)
+LOCATED = "located"  # posed, checked and planned: what execution starts from (never a final stage)
 PLANNED = "planned"  # plan only: every IK solved, nothing moved
 EXECUTED = "executed"  # the whole sequence ran
 # A selected grasp's reason once refitted (_refitted): turned a quarter turn, or fitted at its own angle
@@ -106,9 +107,15 @@ def _same_grasp(pose: GripperPose, failed: GripperPose) -> bool:
 
 
 def _locate(
-    sel: Selected, frame: CapturedFrame, calib: Calibration, use_depth: bool, failed: Sequence[GripperPose] = ()
+    robot: BaxterBackend,
+    sel: Selected,
+    frame: CapturedFrame,
+    calib: Calibration,
+    use_depth: bool,
+    failed: Sequence[GripperPose] = (),
 ) -> PickAttempt:
-    """The gripper pose of one grasp and its safety check: stage ``LOCATED``, or where it stopped and why."""
+    """The gripper pose of one grasp, its safety check and its IK plan: stage ``LOCATED`` (with the plan), or
+    where it stopped and why."""
     stage, pose = POSE_ERROR, None
     try:
         pose = grasp_to_pose(
@@ -125,15 +132,23 @@ def _locate(
         return PickAttempt(stage, str(e), sel, pose)
     if any(_same_grasp(pose, f) for f in failed):
         return PickAttempt(REFUSED, "the same grasp already failed on this pick", sel, pose)
-    return PickAttempt(LOCATED, "", sel, pose)
+    try:
+        plan = plan_pick(robot, pose, calib)
+    except PickError as e:
+        return PickAttempt(NO_IK, str(e), sel, pose)
+    return PickAttempt(LOCATED, "", sel, pose, plan)
 
 
 def _refitted(
-    refused: Sequence[PickAttempt], frame: CapturedFrame, calib: Calibration, failed: Sequence[GripperPose]
+    robot: BaxterBackend,
+    refused: Sequence[PickAttempt],
+    frame: CapturedFrame,
+    calib: Calibration,
+    failed: Sequence[GripperPose],
 ) -> PickAttempt | None:
     """The first of the ``refused`` grasps (rule order) that passes every check once fitted to the material it
-    closes across (:func:`robot.pose.fitted_grasp`): turned if it was too thin across for the closed gap, at its
-    own angle if it opened wider than the gripper; ``None`` if none does."""
+    closes across (:func:`robot.pose.fitted_grasp`), IK included: turned if it was too thin across for the
+    closed gap, at its own angle if it opened wider than the gripper; ``None`` if none does."""
     g = calib.gripper
     for attempt in refused:
         pose, sel = attempt.pose, attempt.selected
@@ -147,7 +162,8 @@ def _refitted(
                             float(pose.position[2]), reach_px, turn=thin)
         if rect is None:
             continue
-        located = _locate(replace(sel, rect=rect, reason=TURNED if thin else FITTED), frame, calib, True, failed)
+        located = _locate(robot, replace(sel, rect=rect, reason=TURNED if thin else FITTED), frame, calib, True,
+                          failed)
         if located.stage == LOCATED:
             return located
     return None
@@ -175,25 +191,21 @@ def attempt_pick(
     except SafetyError as e:
         return PickAttempt(REFUSED, str(e), candidates[0])
     tried: list[PickAttempt] = []
-    for sel in candidates:  # the rule's choice, else its best runner-up the gripper and workspace allow
-        located = _locate(sel, frame, calib, use_depth, failed)
+    for sel in candidates:  # the rule's choice, else its best runner-up the gripper, workspace and arm allow
+        located = _locate(robot, sel, frame, calib, use_depth, failed)
         if located.stage == LOCATED:
             break
         tried.append(located)
     else:
-        located = _refitted(tried, frame, calib, failed) if calib.pick.refit else None
+        located = _refitted(robot, tried, frame, calib, failed) if calib.pick.refit else None
         if located is None:
             first = tried[0]
             more = f" (nor any of the other {len(candidates) - 1} qualifying grasps)" if len(candidates) > 1 else ""
             return replace(first, reason=first.reason + more)
-    sel, pose = located.selected, located.pose
+    sel, pose, plan = located.selected, located.pose, located.plan
     if tried:
         LOG.info("grasp %d skipped (%s): acting on grasp %d%s", tried[0].selected.index, tried[0].reason,
                  sel.index, f" ({sel.reason})" if sel.reason in (TURNED, FITTED) else "")
-    try:
-        plan = plan_pick(robot, pose, calib)
-    except PickError as e:
-        return PickAttempt(NO_IK, str(e), sel, pose)
     if plan_only:
         return PickAttempt(PLANNED, "", sel, pose, plan)
     robot.enable()

@@ -10,7 +10,17 @@ from robot_testlib import bar_depth, grasp_pixels
 
 from robot.backends.dryrun import DryRunBackend
 from robot.detections import GraspCandidates
-from robot.pipeline import EXECUTED, FITTED, NO_GRASP, PLANNED, REFUSED, TURNED, attempt_pick, pick_until_held
+from robot.pipeline import (
+    EXECUTED,
+    FITTED,
+    NO_GRASP,
+    NO_IK,
+    PLANNED,
+    REFUSED,
+    TURNED,
+    attempt_pick,
+    pick_until_held,
+)
 from robot.selection import SelectionRule
 from robot.sources import CapturedFrame
 
@@ -40,6 +50,35 @@ def test_the_rules_choice_stands_when_feasible(sim_calib):
     a = attempt_pick(DryRunBackend(), _det([WIDE, WIDE], [0.5, 0.8]), _frame(), sim_calib, SelectionRule(), False,
                      plan_only=True)
     assert a.stage == PLANNED and a.selected.index == 1  # best score
+
+
+class _Unreachable(DryRunBackend):
+    """A dry run whose arm reaches nothing above or below the base xy points ``away`` (K, 2)."""
+
+    def __init__(self, away) -> None:
+        super().__init__()
+        self.away = np.asarray(away, dtype=np.float64).reshape(-1, 2)
+
+    def solve_ik(self, position, orientation):
+        if np.any(np.linalg.norm(self.away - np.asarray(position)[:2], axis=1) < 1e-3):
+            return None
+        return super().solve_ik(position, orientation)
+
+
+def test_a_grasp_out_of_the_arms_reach_falls_back_to_the_next(sim_calib):
+    """Both grasps are feasible for the gripper; the first has no IK solution, so the runner-up is planned.
+    With neither in reach, the pick stops at IK and nothing moved."""
+    det = _det([WIDE, WIDE], [0.9, 0.6])
+    xy = [attempt_pick(DryRunBackend(), _det([WIDE, WIDE], scores), _frame(), sim_calib, SelectionRule(), False,
+                       plan_only=True).pose.position[:2] for scores in ([0.9, 0.6], [0.6, 0.9])]
+    assert np.linalg.norm(xy[0] - xy[1]) > 0.005
+    a = attempt_pick(_Unreachable(xy[:1]), det, _frame(), sim_calib, SelectionRule(), False, plan_only=True)
+    assert a.stage == PLANNED and a.selected.index == 1
+    np.testing.assert_allclose(a.pose.position[:2], xy[1])
+    robot = _Unreachable(xy)
+    none = attempt_pick(robot, det, _frame(), sim_calib, SelectionRule(), False)
+    assert none.stage == NO_IK and "no IK solution" in none.reason and "nor any of the other 1" in none.reason
+    assert none.plan is None and not any(c["op"] == "joint_command" for c in robot.commands)
 
 
 def test_refused_when_no_grasp_is_feasible(sim_calib):
