@@ -38,7 +38,7 @@ from robot.streaming import CameraStream, GraspClient, InsecureSettings, Service
 from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
 from sim.objects import ID_POOLS
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "with_frame_scale"]
 
 LOG = logging.getLogger("robot")
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_SERVICE, EXIT_ROBOT, EXIT_REFUSED = 0, 1, 2, 3, 4, 5
@@ -255,7 +255,7 @@ def _warn(text: str) -> None:
     print(f"WARNING: {text}", file=sys.stderr, flush=True)
 
 
-def _with_frame_scale(s: RobotSettings, calib: Calibration) -> RobotSettings:
+def with_frame_scale(s: RobotSettings, calib: Calibration) -> RobotSettings:
     """``scale`` 0 with a fixed camera: the one that shows the table at the model's training size
     (grasp.framing.scale_for); a hand camera's distance changes with the arm, so it keeps the service's default."""
     if s.scale or calib.hand_eye:
@@ -282,7 +282,7 @@ def _with_pick_flags(calib: Calibration, args: argparse.Namespace) -> Calibratio
 
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = _with_pick_flags(load_calibration(args.config), args)
-    s = _with_frame_scale(s, calib)
+    s = with_frame_scale(s, calib)
     wanted = _requested_object(args)
     label = wanted or s.label
     rule = _rule(s, label)
@@ -348,7 +348,7 @@ def _looks(
 
 def cmd_run(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = load_calibration(args.config)
-    s = _with_frame_scale(s, calib)
+    s = with_frame_scale(s, calib)
     rule = _rule(s, s.label)
     ss = s.stream_settings(s.label)
     with GraspClient(ss) as probe:

@@ -16,10 +16,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from grasp.framing import scale_for
 from grasp.geometry import to_corners
 from robot.backends.dryrun import DryRunBackend
 from robot.calibration import load_calibration
+from robot.cli import with_frame_scale
 from robot.pipeline import FITTED, TURNED, attempt_pick
 from robot.selection import SelectionRule, rank_grasps
 from robot.settings import RobotSettings
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     if bad:
         raise SystemExit(f"objects {bad} are not validation objects ({ID_POOLS['validation']})")
     calib = load_calibration(args.config)
-    settings = RobotSettings(service=args.service, scale=scale_for(calib.table_metres_per_pixel()))
+    settings = with_frame_scale(RobotSettings(service=args.service), calib)  # the scale robot pick sends
     world = SimWorld(calib, seed=args.seed)
     tiles = []
     try:
