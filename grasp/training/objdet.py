@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from grasp.data.tool_scenes import ToolDataset, split_classes
 from grasp.evaluation.detection import mean_average_precision
-from grasp.models.objdet import ObjDet, ObjDetConfig, save_objdet
+from grasp.models.objdet import ObjDet, ObjDetConfig, load_objdet, save_objdet
 from grasp.objdet_post import decode_grasp_layout
 
 POSITIVE_HEAT = 0.5
@@ -57,6 +57,7 @@ class ObjDetTrainConfig:
     max_train: int = 0  # 0: all scenes
     max_eval: int = 0
     time_limit_s: float = 0.0  # wall-clock budget: the LR schedule follows elapsed time and stops at it; 0: none
+    init: str = ""  # a detector checkpoint to fine-tune from (same classes and input size); "": from scratch
 
 
 def load_split(root: Path, limit: int = 0) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], list[str]]:
@@ -202,6 +203,17 @@ def _mean_of_known(values: list[float]) -> float:
     return float(np.mean(known)) if known else float("nan")
 
 
+def initial_model(init: str, classes: tuple[str, ...], input_size: int) -> ObjDet:
+    """A new detector for ``classes`` at ``input_size``, or the checkpoint ``init``'s (which must match them)."""
+    if not init:
+        return ObjDet(ObjDetConfig(classes=classes, input_size=input_size))
+    model, _ = load_objdet(init)
+    got = (model.config.classes, model.config.input_size)
+    if got != (classes, input_size):
+        raise ValueError(f"{init}: classes and input size {got} differ from the data's {(classes, input_size)}")
+    return model.train()
+
+
 def train_objdet(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
     """Train on every ``cfg.data`` root's ``train``, evaluate mAP@0.5 on their ``heldout`` each epoch (pooled;
     per root as ``map50_by_data``); returns the summary."""
@@ -216,8 +228,8 @@ def train_objdet(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
         if ev_classes != classes:
             raise ValueError(f"held-out classes {ev_classes} of {r} differ from training classes {classes}")
     size = images.shape[1]
-    mcfg = ObjDetConfig(classes=tuple(classes), input_size=size)
-    model = ObjDet(mcfg)
+    model = initial_model(cfg.init, tuple(classes), size)
+    mcfg = model.config
     grid = size // mcfg.stride
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(images) / cfg.batch_size)

@@ -71,8 +71,13 @@ def write_cell_frames(
     object_scale: float = DETECTOR_OBJECT_SCALE,
     size: int = TOOL_IMAGE_SIZE,
     progress: bool = True,
+    edge_shift_m: float = 0.0,
 ) -> Path:
-    """Render scenes ``start .. start + scenes - 1`` of ``split`` in the cell to ``out/<split>``; resumable."""
+    """Render scenes ``start .. start + scenes - 1`` of ``split`` in the cell to ``out/<split>``; resumable.
+
+    ``edge_shift_m`` > 0: each scene is moved by a shift drawn (from its seed) uniformly in +-``edge_shift_m``
+    per axis and tools cut by the frame's edge are kept, labelled with the box of what the camera sees.
+    """
     if split == "heldout" and start + scenes > VALIDATION_TOOL_SCENE_START:
         raise ValueError(
             f"held-out scenes from {VALIDATION_TOOL_SCENE_START} choose thresholds and give the figures: "
@@ -93,6 +98,7 @@ def write_cell_frames(
             "camera": config,
             "detector_scale": scale,
             "object_scale": object_scale,
+            "edge_shift_m": edge_shift_m,
         },
     }
     (root / MANIFEST).write_text(json.dumps(manifest, indent=1))
@@ -108,7 +114,8 @@ def write_cell_frames(
             with stdout_to_stderr():
                 spec = make_tool_scene(tool_world, seed)
                 world.clear_objects()
-                placed = place_tool_scene(world, spec)
+                shift = np.random.default_rng(seed).uniform(-edge_shift_m, edge_shift_m, 2) if edge_shift_m else (0, 0)
+                placed = place_tool_scene(world, spec, tuple(shift), keep_cut=edge_shift_m > 0)
             img, lb = detector_image(world.render()[0], size, scale)
             objects = []
             for cls, box in tool_boxes(world, placed):
@@ -138,9 +145,16 @@ def main(argv: list[str] | None = None) -> None:
         default=DETECTOR_OBJECT_SCALE,
         help="the detector's training scale (detector px per Cornell px)",
     )
+    ap.add_argument(
+        "--edge-shift-m",
+        type=float,
+        default=0.0,
+        help="move each scene up to this far (m, per axis) from the table's centre and keep tools cut by the edge",
+    )
     args = ap.parse_args(argv)
     try:
-        print(write_cell_frames(args.out, args.split, args.scenes, args.start, args.config, args.object_scale))
+        print(write_cell_frames(args.out, args.split, args.scenes, args.start, args.config, args.object_scale,
+                                edge_shift_m=args.edge_shift_m))
     except ValueError as e:
         raise SystemExit(f"tool_frames: {e}") from None
 

@@ -89,8 +89,9 @@ class PlacedObject:
     rest_z: float = 0.0
 
 
-def _build(world: SimWorld, spec) -> list[PlacedObject]:
-    """Create the scene's objects on the cell's table (poses shifted from the sim table to the cell's)."""
+def _build(world: SimWorld, spec, shift: tuple[float, float] = (0.0, 0.0)) -> list[PlacedObject]:
+    """Create the scene's objects on the cell's table (poses shifted from the sim table to the cell's, then by
+    ``shift`` (x, y) m)."""
     from sim.scene import load_object
     from sim.spec import TABLE_Z
     from sim.tool_scenes import is_tool
@@ -98,7 +99,7 @@ def _build(world: SimWorld, spec) -> list[PlacedObject]:
 
     client = world.p
     centre = world.table_centre()
-    offset = np.array([centre[0], centre[1], world.table_top - TABLE_Z])
+    offset = np.array([centre[0] + shift[0], centre[1] + shift[1], world.table_top - TABLE_Z])
     placed = []
     for o in spec.objects:
         pos = (np.asarray(o.position) + offset).tolist()
@@ -112,18 +113,21 @@ def _build(world: SimWorld, spec) -> list[PlacedObject]:
     return placed
 
 
-def place_tool_scene(world: SimWorld, spec) -> list[PlacedObject]:
+def place_tool_scene(
+    world: SimWorld, spec, shift: tuple[float, float] = (0.0, 0.0), keep_cut: bool = False
+) -> list[PlacedObject]:
     """Rebuild a settled tool scene (:class:`sim.tool_scenes.ToolSceneSpec`) on the cell's table.
 
-    Settles it, removes what the camera does not see whole (or what fell off the table), settles again;
-    the kept objects are registered in ``world.objects`` (so ``clear_objects`` removes them).
+    Settles it, removes what the camera does not see whole (``keep_cut``: only what it does not see at all)
+    or what fell off the table, settles again; the kept objects are registered in ``world.objects`` (so
+    ``clear_objects`` removes them). ``shift`` (x, y) m moves the whole scene from the table's centre.
     """
-    placed = _build(world, spec)
+    placed = _build(world, spec, shift)
     world.settle([o.body for o in placed], SETTLE_TIME_S)
     seg = world.segmentation()
     border = np.ones(seg.shape, dtype=bool)
     border[VIEW_MARGIN_PX:-VIEW_MARGIN_PX, VIEW_MARGIN_PX:-VIEW_MARGIN_PX] = False
-    cut = set(np.unique(seg[border]).tolist())
+    cut = set() if keep_cut else set(np.unique(seg[border]).tolist())
     keep = []
     for o in placed:
         visible = int(np.count_nonzero(seg == o.body))

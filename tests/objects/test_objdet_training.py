@@ -12,7 +12,7 @@ import torch
 from export.objdet import export_objdet, stamp
 from grasp.models.objdet import ObjDet, ObjDetConfig, load_objdet
 from grasp.objdet_post import DEFAULT_CONF, LAYOUT_GRASP, OnnxObjectDetector
-from grasp.training.objdet import ObjDetTrainConfig, augment, build_objdet_targets, train_objdet
+from grasp.training.objdet import ObjDetTrainConfig, augment, build_objdet_targets, initial_model, train_objdet
 from sim.tool_scenes import ToolSceneConfig, write_dataset
 from sim.tools import TOOL_CLASSES
 
@@ -129,3 +129,24 @@ def test_training_reads_several_datasets(tiny_data, tmp_path_factory, tmp_path):
     rec = summary["history"][0]
     assert set(rec["map50_by_data"]) == {str(tiny_data), str(other)}
     assert rec["map50"] == pytest.approx(np.mean(list(rec["map50_by_data"].values())))
+
+
+def test_fine_tuning_starts_from_the_checkpoint(tiny_data, tmp_path):
+    first = tmp_path / "first"
+    train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(first), epochs=1, batch_size=2), progress=False)
+    start, _ = load_objdet(first / "last.pt")
+    model = initial_model(str(first / "last.pt"), TOOL_CLASSES, SIZE)
+    for name, value in start.state_dict().items():
+        assert torch.equal(model.state_dict()[name], value), name
+    assert model.training
+    fresh = initial_model("", TOOL_CLASSES, SIZE)
+    assert not torch.equal(fresh.state_dict()["cls.1.weight"], start.state_dict()["cls.1.weight"])
+    with pytest.raises(ValueError, match="differ from the data"):
+        initial_model(str(first / "last.pt"), TOOL_CLASSES[:2], SIZE)
+    # a fine-tuning run with no learning rate keeps the weights and records where it started
+    cfg = ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "tuned"), epochs=1, batch_size=2, lr=0.0,
+                            init=str(first / "last.pt"))
+    train_objdet(cfg, progress=False)
+    tuned, ckpt = load_objdet(tmp_path / "tuned" / "last.pt")
+    assert ckpt["train_config"]["init"] == str(first / "last.pt")
+    assert torch.allclose(tuned.state_dict()["cls.1.weight"], start.state_dict()["cls.1.weight"])

@@ -51,3 +51,19 @@ def test_the_validation_and_figure_scenes_stay_out_of_datasets(tmp_path):
 
     with pytest.raises(ValueError, match="stops before them"):
         write_cell_frames(tmp_path, "heldout", 10, start=VALIDATION_TOOL_SCENE_START - 5, progress=False)
+
+
+def test_shifted_scenes_keep_the_tools_cut_by_the_frames_edge(tmp_path):
+    from grasp.data.tool_scenes import ToolDataset
+    from robot.simulated.tool_frames import write_cell_frames
+
+    root = write_cell_frames(tmp_path, "train", 6, start=4000, progress=False, edge_shift_m=0.12)
+    assert json.loads((root / "manifest.json").read_text())["config"]["edge_shift_m"] == 0.12
+    ds = ToolDataset(root)
+    frame_boxes = [np.array(o["frame_box"]) for i in range(len(ds)) for o in ds.labels(i)["objects"]]
+    cut = [b for b in frame_boxes if b[0] <= 0 or b[1] <= 0 or b[2] >= 640 or b[3] >= 480]
+    assert cut, "no tool reaches the frame's edge"
+    unshifted = write_cell_frames(tmp_path / "plain", "train", 6, start=4000, progress=False)
+    plain = ToolDataset(unshifted)
+    assert [np.array(o["frame_box"]) for i in range(len(plain)) for o in plain.labels(i)["objects"]
+            if o["frame_box"][0] <= 0 or o["frame_box"][2] >= 640] == []
