@@ -3,7 +3,7 @@
 # top-down tool scenes and on the same kind of scenes rebuilt on the robot cell's table, rendered by its camera and
 # framed as the service frames the detector's input (robot.simulated.tool_frames), then v3's per-class
 # no-false-found thresholds chosen on the validation tool scenes (50000-50599), and the held-out cell-frame figures.
-# The checkpoint is kept in models/checkpoints/objdet.pt (state dict + configs + history) to fine-tune from.
+# The checkpoint is kept in models/checkpoints/objdet-v4.pt (state dict + configs + history): v5 fine-tunes it.
 # Usage: scripts/objdet_v4.sh [TIME_LIMIT_S=3600] [THREADS=2]   (about 35 min of data on 2 cores, then training)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,7 +24,7 @@ wait
 # 2. train from scratch, seed 0; the cosine schedule follows the wall-clock budget
 "$PY" -m grasp.training.objdet --data "$RUN/top,$RUN/cell" --out "$RUN/train" --epochs 40 --time-limit-s "$LIMIT" \
     --threads "$THREADS" > "$RUN/train.log" 2>&1
-mkdir -p models/checkpoints && cp "$RUN/train/best.pt" models/checkpoints/objdet.pt
+mkdir -p models/checkpoints && cp "$RUN/train/best.pt" models/checkpoints/objdet-v4.pt
 "$PY" -m export.objdet models/checkpoints/objdet.pt "$RUN/objdet.onnx" --version 4-raw > /dev/null
 # 3. per-class thresholds on 600 validation scenes' cell frames (the rule of objdet v3, on 3x its validation
 #    requests: a threshold above the top of n absent scores is passed by a new one with odds about 1 / (n + 1)),
@@ -33,9 +33,9 @@ nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --s
     --quiet --out docs/objects/detector-v4-cell-validation.json > /dev/null
 read -r CONF CONFS < <("$PY" -c "import json; f = json.load(open('docs/objects/detector-v4-cell-validation.json'))\
 ['framings']['physical']; print(f['chosen_threshold'], json.dumps(f['chosen_thresholds'], separators=(',', ':')))")
-"$PY" -m export.objdet --stamp "$RUN/objdet.onnx" models/objdet.onnx --version 4 --conf-threshold "$CONF" \
+"$PY" -m export.objdet --stamp "$RUN/objdet.onnx" "$RUN/objdet-v4.onnx" --version 4 --conf-threshold "$CONF" \
     --conf-thresholds "$CONFS" > /dev/null
-# 4. the held-out scenes' cell frames (the figures)
-nice -n 10 "$PY" loadtest/tools_cell_detect.py --start 100000 --scenes 200 --quiet \
+# 4. the held-out scenes' cell frames (the figures); v4 shipped as models/objdet.onnx until v5 (scripts/objdet_v5.sh)
+nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet-v4.onnx" --start 100000 --scenes 200 --quiet \
     --out docs/objects/detector-v4-cell-heldout.json --sheet docs/objects/detector-v4-cell-heldout.png > /dev/null
 echo "conf_threshold $CONF conf_thresholds $CONFS"

@@ -121,9 +121,9 @@ def test_fetch_the_hammer_with_the_real_service(service_target, tmp_path):  # no
 def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
     service_target, sim_calib, tmp_path, caplog  # noqa: F811
 ):
-    # validation scene 50141 shows a file and no screwdriver; the shipped detector (v4) calls it a screwdriver at
-    # ~0.59: found at the old 0.25, below the screwdriver's threshold chosen on the validation scenes (0.74) ->
-    # refused, nothing moves
+    # validation scene 50311 shows pliers and no file; the shipped detector (v5) calls them a file at ~0.61:
+    # found at the old 0.25, below the file's threshold chosen on the validation scenes (0.85) -> refused, nothing
+    # moves
     import cv2
 
     from grasp.framing import DEFAULT_SCALE, scale_for
@@ -134,21 +134,49 @@ def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
 
     world, tools = SimWorld(sim_calib), ToolWorld()
     try:
-        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_141)))
+        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_311)))
         rgb = world.render()[0]
     finally:
         tools.close()
         world.close()
-    assert {o.cls for o in placed} & {"file", "screwdriver"} == {"file"}
+    assert "file" not in {o.cls for o in placed} and "pliers" in {o.cls for o in placed}
     det = OnnxObjectDetector(MODELS / "objdet.onnx")
     scale = det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE)
     assert scale is not None  # the shipped detector states its object scale
-    assert "screwdriver" in det.detect(rgb, conf=0.25, scale=scale).names  # a false one above the old threshold
-    assert "screwdriver" not in det.detect(rgb, scale=scale).names  # ... but below the detector's own
+    assert "file" in det.detect(rgb, conf=0.25, scale=scale).names  # a false one above the old threshold
+    assert "file" not in det.detect(rgb, scale=scale).names  # ... but below the detector's own
     (tmp_path / "frames").mkdir()
     cv2.imwrite(str(tmp_path / "frames" / "0.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     code = main(["pick", "--config", SIM_YAML, "--service", service_target, "--source", str(tmp_path / "frames"),
-                 "--object", "screwdriver"])  # fmt: skip
+                 "--object", "file"])  # fmt: skip
     assert code == EXIT_REFUSED
-    assert "no screwdriver on the table" in caplog.text and "nothing moved" in caplog.text
+    assert "no file on the table" in caplog.text and "nothing moved" in caplog.text
     assert "joint_command" not in caplog.text
+
+
+@pytest.mark.skipif(
+    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
+    reason="needs models/objdet.onnx and the serve extra",
+)
+def test_a_screwdriver_cut_by_the_frames_edge_is_a_screwdriver(sim_calib):
+    # validation scene 50129: a screwdriver whose handle lies out of view. objdet v4 called its shaft a spanner at
+    # 0.92, which set the spanner's threshold to 0.93; v5 was fine-tuned on tools cut by the frame's edge
+    from grasp.framing import DEFAULT_SCALE, scale_for
+    from grasp.objdet_post import OnnxObjectDetector
+    from robot.simulated import SimWorld
+    from robot.simulated.tool_frames import tool_boxes
+    from robot.simulated.tools import place_tool_scene
+    from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
+
+    world, tools = SimWorld(sim_calib), ToolWorld()
+    try:
+        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_129)))
+        rgb, boxes = world.render()[0], tool_boxes(world, placed)
+    finally:
+        tools.close()
+        world.close()
+    assert [cls for cls, _ in boxes] == ["screwdriver"] and boxes[0][1][0] == 0  # cut by the left edge
+    det = OnnxObjectDetector(MODELS / "objdet.onnx")
+    found = det.detect(rgb, scale=det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE))
+    assert found.names == ["screwdriver"], list(zip(found.names, found.scores))
+    assert det.info.conf_of("spanner") < 0.9  # no longer raised by this frame
