@@ -178,5 +178,5 @@ def test_a_screwdriver_cut_by_the_frames_edge_is_a_screwdriver(sim_calib):
     assert [cls for cls, _ in boxes] == ["screwdriver"] and boxes[0][1][0] == 0  # cut by the left edge
     det = OnnxObjectDetector(MODELS / "objdet.onnx")
     found = det.detect(rgb, scale=det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE))
-    assert found.names == ["screwdriver"], list(zip(found.names, found.scores))
+    assert found.names == ["screwdriver"], list(zip(found.names, found.scores, strict=True))
     assert det.info.conf_of("spanner") < 0.9  # no longer raised by this frame
