@@ -31,11 +31,7 @@ mkdir -p models/checkpoints && cp "$RUN/train/best.pt" models/checkpoints/objdet
 #    stamped as version 4
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50000 --scenes 600 --choose \
     --quiet --out docs/objects/detector-v4-cell-validation.json > /dev/null
-read -r CONF CONFS < <("$PY" -c "import json; f = json.load(open('docs/objects/detector-v4-cell-validation.json'))\
-['framings']['physical']; print(f['chosen_threshold'], json.dumps(f['chosen_thresholds'], separators=(',', ':')))")
-"$PY" -m export.objdet --stamp "$RUN/objdet.onnx" "$RUN/objdet-v4.onnx" --version 4 --conf-threshold "$CONF" \
-    --conf-thresholds "$CONFS" > /dev/null
+bash scripts/stamp_detector.sh docs/objects/detector-v4-cell-validation.json "$RUN/objdet.onnx" "$RUN/objdet-v4.onnx" 4
 # 4. the held-out scenes' cell frames (the figures); v4 shipped as models/objdet.onnx until v5 (scripts/objdet_v5.sh)
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet-v4.onnx" --start 100000 --scenes 200 --quiet \
     --out docs/objects/detector-v4-cell-heldout.json --sheet docs/objects/detector-v4-cell-heldout.png > /dev/null
-echo "conf_threshold $CONF conf_thresholds $CONFS"

@@ -46,12 +46,8 @@ json.dump({**a, "scenes": a["scenes"] + "; " + b["scenes"], "rows": a["rows"] + 
           open(f"{run}/validation-1200.json", "w"))
 PYEOF
 "$PY" scripts/edge_margin.py "$RUN/validation-1200.json" --margins "" --out docs/objects/detector-v5-fresh-validation.json
-read -r CONF CONFS < <("$PY" -c "import json; f = json.load(open('docs/objects/detector-v5-cell-validation.json'))\
-['framings']['physical']; print(f['chosen_threshold'], json.dumps(f['chosen_thresholds'], separators=(',', ':')))")
-"$PY" -m export.objdet --stamp "$RUN/objdet.onnx" "$RUN/objdet-v5.onnx" --version 5 --conf-threshold "$CONF" \
-    --conf-thresholds "$CONFS" > /dev/null
+bash scripts/stamp_detector.sh docs/objects/detector-v5-cell-validation.json "$RUN/objdet.onnx" "$RUN/objdet-v5.onnx" 5
 # 4. the held-out scenes' cell frames (the figures); shipping is a separate step: cp "$RUN/objdet-v5.onnx"
 #    models/objdet.onnx and "$RUN/train/best.pt" models/checkpoints/objdet.pt
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet-v5.onnx" --start 100000 --scenes 200 --quiet \
     --out docs/objects/detector-v5-cell-heldout.json --sheet docs/objects/detector-v5-cell-heldout.png > /dev/null
-echo "conf_threshold $CONF conf_thresholds $CONFS"
