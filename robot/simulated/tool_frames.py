@@ -78,6 +78,8 @@ def write_cell_frames(
     ``edge_shift_m`` > 0: each scene is moved by a shift drawn (from its seed) uniformly in +-``edge_shift_m``
     per axis and tools cut by the frame's edge are kept, labelled with the box of what the camera sees.
     """
+    if edge_shift_m < 0:
+        raise ValueError(f"edge_shift_m is a distance (m), got {edge_shift_m}")
     if split == "heldout" and start + scenes > VALIDATION_TOOL_SCENE_START:
         raise ValueError(
             f"held-out scenes from {VALIDATION_TOOL_SCENE_START} choose thresholds and give the figures: "

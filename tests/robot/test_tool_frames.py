@@ -8,6 +8,8 @@ import json
 import numpy as np
 import pytest
 
+FRAME_W, FRAME_H = 640, 480  # the cell camera's frame (robot/configs/sim_fixed_camera.yaml)
+
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("pybullet") is None, reason="pybullet (sim extra) not installed"
 )
@@ -57,13 +59,15 @@ def test_shifted_scenes_keep_the_tools_cut_by_the_frames_edge(tmp_path):
     from grasp.data.tool_scenes import ToolDataset
     from robot.simulated.tool_frames import write_cell_frames
 
-    root = write_cell_frames(tmp_path, "train", 6, start=4000, progress=False, edge_shift_m=0.12)
+    def cut_fraction(root) -> float:
+        ds = ToolDataset(root)
+        boxes = [o["frame_box"] for i in range(len(ds)) for o in ds.labels(i)["objects"]]
+        return sum(min(b[0], b[1]) <= 0 or b[2] >= FRAME_W or b[3] >= FRAME_H for b in boxes) / len(boxes)
+
+    root = write_cell_frames(tmp_path / "shifted", "train", 6, start=4000, progress=False, edge_shift_m=0.12)
     assert json.loads((root / "manifest.json").read_text())["config"]["edge_shift_m"] == 0.12
-    ds = ToolDataset(root)
-    frame_boxes = [np.array(o["frame_box"]) for i in range(len(ds)) for o in ds.labels(i)["objects"]]
-    cut = [b for b in frame_boxes if b[0] <= 0 or b[1] <= 0 or b[2] >= 640 or b[3] >= 480]
-    assert cut, "no tool reaches the frame's edge"
-    unshifted = write_cell_frames(tmp_path / "plain", "train", 6, start=4000, progress=False)
-    plain = ToolDataset(unshifted)
-    assert [np.array(o["frame_box"]) for i in range(len(plain)) for o in plain.labels(i)["objects"]
-            if o["frame_box"][0] <= 0 or o["frame_box"][2] >= 640] == []
+    # unshifted, a tool reaches the edge only when it moves while the scene settles again (2 % of 872 boxes)
+    plain = cut_fraction(write_cell_frames(tmp_path / "plain", "train", 6, start=4000, progress=False))
+    assert cut_fraction(root) >= 0.3 and plain < 0.2
+    with pytest.raises(ValueError, match="edge_shift_m"):
+        write_cell_frames(tmp_path / "bad", "train", 1, progress=False, edge_shift_m=-0.1)
