@@ -25,7 +25,7 @@ wait
 "$PY" -m grasp.training.objdet --data "$RUN/top,$RUN/cell" --out "$RUN/train" --epochs 40 --time-limit-s "$LIMIT" \
     --threads "$THREADS" > "$RUN/train.log" 2>&1
 mkdir -p models/checkpoints && cp "$RUN/train/best.pt" models/checkpoints/objdet-v4.pt
-"$PY" -m export.objdet models/checkpoints/objdet.pt "$RUN/objdet.onnx" --version 4-raw > /dev/null
+"$PY" -m export.objdet models/checkpoints/objdet-v4.pt "$RUN/objdet.onnx" --version 4-raw > /dev/null
 # 3. per-class thresholds on 600 validation scenes' cell frames (the rule of objdet v3, on 3x its validation
 #    requests: a threshold above the top of n absent scores is passed by a new one with odds about 1 / (n + 1)),
 #    stamped as version 4
