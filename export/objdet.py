@@ -10,7 +10,8 @@ Contract (read by ``grasp.objdet_post``, the service and the sim benchmark):
   object_scale (detector px per Cornell camera px: the tool scenes render at the sim camera's
   nominal 1.66 mm per pixel, i.e. grasp.framing.DEFAULT_SCALE, so the service frames the detector's
   input at the same metres per pixel as the grasp net's) and conf_threshold (the confidence a
-  detection needs, chosen on validation scenes: ``loadtest/tools_cell_detect.py --choose``).
+  detection needs, chosen on validation scenes: ``loadtest/tools_cell_detect.py --choose``) and
+  symmetries (the input symmetries the graph averages over, ``--symmetries``; ``[""]``: none).
 
 ``python -m export.objdet runs/objdet/best.pt models/objdet.onnx --conf-threshold 0.4``;
 ``python -m export.objdet --stamp models/objdet.onnx models/objdet.onnx --version 2 --conf-threshold 0.4``
@@ -32,7 +33,7 @@ import torch
 
 from export.onnx_export import ExportReport, PredictContract
 from grasp.framing import DEFAULT_SCALE
-from grasp.models.objdet import ObjDet, load_objdet
+from grasp.models.objdet import SYMMETRIES, ObjDet, SymmetryAveraged, load_objdet
 from grasp.objdet_post import (
     CLASS_CONF_KEY,
     CONF_KEY,
@@ -50,6 +51,7 @@ OPSET = 17
 PARITY_ATOL = 1e-3  # pixels / score units
 
 
+SYMMETRIES_KEY = "symmetries"  # the input symmetries the graph averages over ([""]: none)
 TRAINING_OBJECT_SCALE = DEFAULT_SCALE  # sim tool scenes: 1.66 mm per pixel = Cornell's 1.16 mm at 0.7
 
 
@@ -59,10 +61,16 @@ def export_objdet(
     version: str = "1",
     check_images: np.ndarray | None = None,
     conf_threshold: float = DEFAULT_CONF,
+    symmetries: tuple[str, ...] = ("",),
 ) -> ExportReport:
-    """Export, run the ONNX checker, and compare onnxruntime with torch on ``check_images`` (N, S, S, 3) uint8."""
+    """Export, run the ONNX checker, and compare onnxruntime with torch on ``check_images`` (N, S, S, 3) uint8.
+
+    ``symmetries`` other than ``("",)``: the graph averages the detector over those symmetries of its input
+    (:class:`grasp.models.objdet.SymmetryAveraged`; recorded as the ``symmetries`` metadata).
+    """
     checkpoint, out = Path(checkpoint), Path(out)
-    model, ckpt = load_objdet(checkpoint)
+    net, ckpt = load_objdet(checkpoint)
+    model = net if tuple(symmetries) == ("",) else SymmetryAveraged(net, tuple(symmetries))
     size = int(model.config.input_size)
     out.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
@@ -91,6 +99,7 @@ def export_objdet(
         "checkpoint": checkpoint.name,
         OBJECT_SCALE_KEY: str(TRAINING_OBJECT_SCALE),
         CONF_KEY: str(conf_threshold),
+        SYMMETRIES_KEY: json.dumps(list(getattr(model, "symmetries", ("",)))),
     }
     onnx.helper.set_model_props(proto, meta)
     proto.doc_string = "tool detector; see export/objdet.py for the I/O contract"
@@ -128,7 +137,7 @@ def stamp(src: str | Path, out: str | Path, version: str, conf_threshold: float,
     return meta
 
 
-def parity_check(model: ObjDet, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
+def parity_check(model: ObjDet | SymmetryAveraged, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
     """Max abs difference of ``boxes`` and ``scores`` between torch and onnxruntime on images (N, S, S, 3)."""
     session = open_session(onnx_path)
     x = np.ascontiguousarray(images.transpose(0, 3, 1, 2), dtype=np.float32)
@@ -152,13 +161,22 @@ def main(argv: list[str] | None = None) -> None:
                     help='with --stamp: per-class thresholds, JSON {"class": threshold} (conf_thresholds metadata)')
     ap.add_argument("--nms", choices=NMS_MODES, default=NMS_CLASS,
                     help="with --stamp: class-aware NMS, or agnostic (one box per object, chosen with the thresholds)")
+    ap.add_argument("--symmetries", default="",
+                    help=f"average the detector over the input and these symmetries of it, comma-separated from "
+                         f"{SYMMETRIES[1:]} (h: mirrored left-right, v: top-bottom, t: transposed), or 'all'")
     ap.add_argument("--stamp", action="store_true", help="rewrite an exported file's metadata only")
     args = ap.parse_args(argv)
     if args.stamp:
         print(json.dumps(stamp(args.checkpoint, args.out, args.version, args.conf_threshold,
                                 class_thresholds=args.conf_thresholds, nms_mode=args.nms), indent=1))
         return
-    report = export_objdet(args.checkpoint, args.out, args.version, conf_threshold=args.conf_threshold)
+    given = tuple(w.strip() for w in args.symmetries.split(",") if w.strip())
+    words = SYMMETRIES if args.symmetries == "all" else ("", *given)
+    try:
+        report = export_objdet(args.checkpoint, args.out, args.version, conf_threshold=args.conf_threshold,
+                               symmetries=words)
+    except ValueError as e:
+        raise SystemExit(f"export.objdet: {e}") from None
     print(json.dumps(report.to_dict(), indent=1))
 
 

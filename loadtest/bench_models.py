@@ -8,6 +8,8 @@ and images/s in three execution plans, measured side by side in one run:
   (``InferenceSession.run`` releases the GIL);
 * ``batch8``: one session with one thread per core, batch 8.
 
+The tool detector (``objdet``) is measured too: with ``--symmetries`` its graph runs once per symmetry.
+
 Usage: python loadtest/bench_models.py [--models DIR|FILE.onnx ...] [--seconds 10] [--out report.json]
 (several ``--models``, e.g. the shipped folder and an older model file, are measured interleaved:
 every repeat runs every model and plan once, so machine noise hits them alike and ratios hold.)
@@ -30,7 +32,7 @@ from grasp.onnx_contract import open_session
 
 REPO = Path(__file__).resolve().parents[1]
 BATCH = 8
-GRASP_MODELS = ("multigrasp", "singlegrasp")
+BENCHED = ("multigrasp", "singlegrasp", "objdet")  # model_name metadata of the files measured
 REPEATS = 3
 
 
@@ -61,13 +63,20 @@ def _throughput(sessions: list[ort.InferenceSession], batch: int, size: int, sec
 
 
 def _complexity(meta: dict[str, str]) -> dict[str, float]:
+    """Parameters and GFLOPs per image; a detector averaged over input symmetries runs once per symmetry."""
     try:
         from grasp.models import build_model
         from grasp.models.complexity import count_macs, count_params
+        from grasp.models.objdet import ObjDet, ObjDetConfig
     except ImportError:  # torch not installed: skip the counts
         return {}
-    model = build_model(meta["model_name"], json.loads(meta["config"]))
-    return {"params_M": count_params(model) / 1e6, "gflops": 2 * count_macs(model, int(meta["input_size"])) / 1e9}
+    config = json.loads(meta["config"])
+    if meta["model_name"] == "objdet":
+        model, views = ObjDet(ObjDetConfig.from_dict(config)), len(json.loads(meta.get("symmetries", '[""]')))
+    else:
+        model, views = build_model(meta["model_name"], config), 1
+    gflops = 2 * count_macs(model, int(meta["input_size"])) / 1e9 * views
+    return {"params_M": count_params(model) / 1e6, "gflops": gflops}
 
 
 def main() -> int:
@@ -82,7 +91,7 @@ def main() -> int:
     models: dict[str, tuple[Path, dict[str, str]]] = {}
     for path in files:
         meta = dict(_session(path, 1).get_modelmeta().custom_metadata_map)
-        if meta.get("model_name") in GRASP_MODELS:  # not e.g. the object detector
+        if meta.get("model_name") in BENCHED:
             key = f"{meta['model_name']} v{meta.get('model_version')}"
             models[f"{key} ({path.name})" if key in models else key] = (path, meta)  # never overwrite one
     plans = {

@@ -36,15 +36,8 @@ nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --s
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50600 --scenes 600 \
     --detections --quiet --out "$RUN/validation-b.json" > /dev/null
 wait
-"$PY" - "$RUN" <<'PYEOF'
-import json, sys
-run = sys.argv[1]
-a, b = (json.load(open(f"{run}/validation-{k}.json")) for k in "ab")
-slim = {**a, "rows": [{k: v for k, v in r.items() if k != "detections"} for r in a["rows"]]}
-json.dump(slim, open("docs/objects/detector-v5-cell-validation.json", "w"), indent=1)
-json.dump({**a, "scenes": a["scenes"] + "; " + b["scenes"], "rows": a["rows"] + b["rows"]},
-          open(f"{run}/validation-1200.json", "w"))
-PYEOF
+"$PY" scripts/join_validation.py "$RUN/validation-a.json" "$RUN/validation-b.json" \
+    --slim docs/objects/detector-v5-cell-validation.json --out "$RUN/validation-1200.json"
 "$PY" scripts/edge_margin.py "$RUN/validation-1200.json" --margins "" --out docs/objects/detector-v5-fresh-validation.json
 bash scripts/stamp_detector.sh docs/objects/detector-v5-cell-validation.json "$RUN/objdet.onnx" "$RUN/objdet-v5.onnx" 5
 # 4. the held-out scenes' cell frames (the figures); shipping is a separate step: cp "$RUN/objdet-v5.onnx"

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from export.objdet import export_objdet, stamp
-from grasp.models.objdet import ObjDet, ObjDetConfig, load_objdet
+from grasp.models.objdet import SYMMETRIES, ObjDet, ObjDetConfig, SymmetryAveraged, load_objdet
 from grasp.objdet_post import DEFAULT_CONF, LAYOUT_GRASP, OnnxObjectDetector
 from grasp.training.objdet import ObjDetTrainConfig, augment, build_objdet_targets, initial_model, train_objdet
 from sim.tool_scenes import ToolSceneConfig, write_dataset
@@ -61,6 +61,53 @@ def test_model_output_layout():
         boxes, scores = model.predict(torch.zeros(2, 3, 128, 128))
     assert boxes.shape == (2, 16 * 16, 4) and scores.shape == (2, 256, 3)
     assert torch.all(boxes[..., 2] > boxes[..., 0]) and torch.all((scores >= 0) & (scores <= 1))
+
+
+def _mirrored(boxes: torch.Tensor, scores: torch.Tensor, grid: int, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Outputs (N, K, 4), (N, K, C) of an image -> what they are for the image mirrored left-right."""
+    n = boxes.shape[0]
+    b = boxes.reshape(n, grid, grid, 4).flip(2).reshape(n, -1, 4)
+    b = torch.stack([size - b[..., 2], b[..., 1], size - b[..., 0], b[..., 3]], dim=-1)
+    return b, scores.reshape(n, grid, grid, -1).flip(2).reshape(n, grid * grid, -1)
+
+
+def test_symmetry_averaging_is_equivariant():
+    torch.manual_seed(0)
+    model = ObjDet(ObjDetConfig(classes=("a", "b"), input_size=64)).eval()
+    for p in model.parameters():  # weights far from the init, so the plain net is not symmetric
+        p.data.normal_(0, 0.3)
+    image = torch.rand(2, 3, 64, 64) * 255
+    with torch.no_grad():
+        plain = model.predict(image), model.predict(image.flip(-1))
+        avg = SymmetryAveraged(model)
+        both = avg.predict(image), avg.predict(image.flip(-1))
+        transposed = avg.predict(image.transpose(-1, -2))
+        alone = SymmetryAveraged(model, ("",)).predict(image)
+    want = _mirrored(*both[0], 8, 64)
+    torch.testing.assert_close(both[1][0], want[0], atol=1e-3, rtol=0)
+    torch.testing.assert_close(both[1][1], want[1], atol=1e-5, rtol=0)
+    # the plain net disagrees with itself under the mirror; the average over all eight symmetries does not
+    assert (plain[1][1] - _mirrored(*plain[0], 8, 64)[1]).abs().max() > 1e-2
+    t_scores = transposed[1].reshape(2, 8, 8, -1).transpose(1, 2).reshape(2, 64, -1)
+    torch.testing.assert_close(t_scores, both[0][1], atol=1e-5, rtol=0)
+    torch.testing.assert_close(alone[1], model.predict(image)[1])
+    assert len(SYMMETRIES) == 8 and len(set(SYMMETRIES)) == 8
+    for bad in ((), ("x",)):
+        with pytest.raises(ValueError, match="symmetries"):
+            SymmetryAveraged(model, bad)
+
+
+def test_symmetry_averaged_export_matches_torch(tiny_data, tmp_path):
+    train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "r"), epochs=1, batch_size=2), False)
+    report = export_objdet(tmp_path / "r" / "best.pt", tmp_path / "avg.onnx", symmetries=SYMMETRIES)
+    assert max(report.max_abs_diff.values()) < 1e-3 and json.loads(report.metadata["symmetries"]) == list(SYMMETRIES)
+    plain = export_objdet(tmp_path / "r" / "best.pt", tmp_path / "plain.onnx")
+    assert json.loads(plain.metadata["symmetries"]) == [""]
+    det, ref = OnnxObjectDetector(tmp_path / "avg.onnx"), OnnxObjectDetector(tmp_path / "plain.onnx")
+    frame = np.random.default_rng(3).integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    a, b = det.detect(frame, conf=0.0, max_det=3), det.detect(frame[:, ::-1].copy(), conf=0.0, max_det=3)
+    np.testing.assert_allclose(np.sort(a.scores), np.sort(b.scores), atol=1e-5)  # mirror-blind
+    assert len(ref.detect(frame, conf=0.0, max_det=3)) == 3
 
 
 def test_targets_mark_the_centre_cell():
