@@ -121,9 +121,9 @@ def test_fetch_the_hammer_with_the_real_service(service_target, tmp_path):  # no
 def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
     service_target, sim_calib, tmp_path, caplog  # noqa: F811
 ):
-    # validation scene 50311 shows pliers and no file; the shipped detector (v5) calls them a file at ~0.61:
-    # found at the old 0.25, below the file's threshold chosen on the validation scenes (0.85) -> refused, nothing
-    # moves
+    # validation scene 50311 shows pliers and no file; the shipped detector (v6) calls them a file at ~0.37 (v5:
+    # 0.61): found at the old 0.25, below the file's threshold chosen on the validation scenes (0.52) -> refused,
+    # nothing moves
     import cv2
 
     from grasp.framing import DEFAULT_SCALE, scale_for
@@ -180,3 +180,33 @@ def test_a_screwdriver_cut_by_the_frames_edge_is_a_screwdriver(sim_calib):
     found = det.detect(rgb, scale=det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE))
     assert found.names == ["screwdriver"], list(zip(found.names, found.scores, strict=True))
     assert det.info.conf_of("spanner") < 0.9  # no longer raised by this frame
+
+
+@pytest.mark.skipif(
+    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
+    reason="needs models/objdet.onnx and the serve extra",
+)
+def test_pliers_beside_a_hammer_are_pliers_not_a_file(sim_calib):
+    # validation scene 50390: pliers beside a hammer. objdet v5 saw a file in them at 0.84, which set the file's
+    # threshold to 0.85; v6, the same weights averaged over the eight symmetries of the input, finds the pliers
+    from grasp.framing import DEFAULT_SCALE, scale_for
+    from grasp.objdet_post import OnnxObjectDetector
+    from grasp.onnx_contract import open_session
+    from robot.simulated import SimWorld
+    from robot.simulated.tools import place_tool_scene
+    from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
+
+    world, tools = SimWorld(sim_calib), ToolWorld()
+    try:
+        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_390)))
+        rgb = world.render()[0]
+    finally:
+        tools.close()
+        world.close()
+    assert sorted(o.cls for o in placed) == ["hammer", "pliers"]
+    meta = open_session(MODELS / "objdet.onnx").get_modelmeta().custom_metadata_map
+    assert len(json.loads(meta["symmetries"])) == 8
+    det = OnnxObjectDetector(MODELS / "objdet.onnx")
+    found = det.detect(rgb, scale=det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE))
+    assert sorted(found.names) == ["hammer", "pliers"], list(zip(found.names, found.scores, strict=True))
+    assert det.info.conf_of("file") < 0.6  # no longer raised by this frame
