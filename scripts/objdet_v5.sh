@@ -31,15 +31,7 @@ wait
 # 3. per-class thresholds on the 600 validation scenes' cell frames (v4's rule and scenes), and beside them the
 #    600 fresh validation scenes 50600-51199: false found and recall there at those thresholds, as for v4 in
 #    docs/objects/edge-margin-validation.json (its first row), so v5 is chosen against v4 on validation only
-nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50000 --scenes 600 --choose \
-    --detections --quiet --out "$RUN/validation-a.json" > /dev/null &
-nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50600 --scenes 600 \
-    --detections --quiet --out "$RUN/validation-b.json" > /dev/null
-wait
-"$PY" scripts/join_validation.py "$RUN/validation-a.json" "$RUN/validation-b.json" \
-    --slim docs/objects/detector-v5-cell-validation.json --out "$RUN/validation-1200.json"
-"$PY" scripts/edge_margin.py "$RUN/validation-1200.json" --margins "" --out docs/objects/detector-v5-fresh-validation.json
-bash scripts/stamp_detector.sh docs/objects/detector-v5-cell-validation.json "$RUN/objdet.onnx" "$RUN/objdet-v5.onnx" 5
+PYTHON=$PY bash scripts/validate_detector.sh "$RUN/objdet.onnx" "$RUN" v5 5
 # 4. the held-out scenes' cell frames (the figures); shipping is a separate step: cp "$RUN/objdet-v5.onnx"
 #    models/objdet.onnx and "$RUN/train/best.pt" models/checkpoints/objdet.pt
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet-v5.onnx" --start 100000 --scenes 200 --quiet \

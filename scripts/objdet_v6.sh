@@ -45,15 +45,7 @@ fi
 "$PY" -m export.objdet "$CKPT" "$RUN/objdet.onnx" --version 6-raw --symmetries all > /dev/null
 # 3. thresholds on validation scenes 50000-50599 (v4's rule), and the fresh validation scenes 50600-51199 beside
 #    them: recall and false found there at those thresholds (v5's: docs/objects/detector-v5-fresh-validation.json)
-nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50000 --scenes 600 --choose \
-    --detections --quiet --out "$RUN/validation-a.json" > /dev/null &
-nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet.onnx" --start 50600 --scenes 600 \
-    --detections --quiet --out "$RUN/validation-b.json" > /dev/null
-wait
-"$PY" scripts/join_validation.py "$RUN/validation-a.json" "$RUN/validation-b.json" \
-    --slim "docs/objects/detector-$TAG-cell-validation.json" --out "$RUN/validation-1200.json"
-"$PY" scripts/edge_margin.py "$RUN/validation-1200.json" --margins "" --out "docs/objects/detector-$TAG-fresh-validation.json"
-bash scripts/stamp_detector.sh "docs/objects/detector-$TAG-cell-validation.json" "$RUN/objdet.onnx" "$RUN/objdet-v6.onnx" 6
+PYTHON=$PY bash scripts/validate_detector.sh "$RUN/objdet.onnx" "$RUN" "$TAG" 6
 [ -n "${FINETUNE:-}" ] && exit 0
 # 4. the held-out scenes' cell frames (the figures); shipping is a separate step: cp "$RUN/objdet-v6.onnx"
 #    models/objdet.onnx (the checkpoint stays models/checkpoints/objdet.pt)

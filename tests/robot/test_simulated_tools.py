@@ -21,6 +21,11 @@ pytestmark = [
 SIM_YAML = str(CONFIGS / "sim_fixed_camera.yaml")
 RUN_TIMEOUT_S = 300
 
+needs_detector = pytest.mark.skipif(
+    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
+    reason="needs models/objdet.onnx and the serve extra",
+)
+
 
 def test_scene_on_the_cell_table_is_in_view_and_registered(sim_calib):
     from robot.simulated import SimBaxter, SimWorld
@@ -80,10 +85,7 @@ def test_a_tool_the_simulation_cannot_build_is_refused(fake_service, caplog):
     assert code == EXIT_REFUSED and "the simulation has no 'banana'" in caplog.text
 
 
-@pytest.mark.skipif(
-    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
-    reason="needs models/objdet.onnx and the serve extra",
-)
+@needs_detector
 def test_fetch_the_hammer_with_the_real_service(service_target, tmp_path):  # noqa: F811
     report = tmp_path / "report.json"
     out = subprocess.run(
@@ -114,10 +116,32 @@ def test_fetch_the_hammer_with_the_real_service(service_target, tmp_path):  # no
     assert out.stderr.count("WARNING: trial") == sum(r["outcome"] == "not_found" for r in records)
 
 
-@pytest.mark.skipif(
-    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
-    reason="needs models/objdet.onnx and the serve extra",
-)
+def _validation_frame(sim_calib, scene: int):
+    """Validation tool scene ``scene`` on the cell's table: (classes placed, the camera's RGB frame, tool boxes)."""
+    from robot.simulated import SimWorld
+    from robot.simulated.tool_frames import tool_boxes
+    from robot.simulated.tools import place_tool_scene
+    from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
+
+    world, tools = SimWorld(sim_calib), ToolWorld()
+    try:
+        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", scene)))
+        return [o.cls for o in placed], world.render()[0], tool_boxes(world, placed)
+    finally:
+        tools.close()
+        world.close()
+
+
+def _shipped_detector(sim_calib):
+    """The shipped detector and the frame scale the service gives it for the cell's camera."""
+    from grasp.framing import DEFAULT_SCALE, scale_for
+    from grasp.objdet_post import OnnxObjectDetector
+
+    det = OnnxObjectDetector(MODELS / "objdet.onnx")
+    return det, det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE)
+
+
+@needs_detector
 def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
     service_target, sim_calib, tmp_path, caplog  # noqa: F811
 ):
@@ -126,22 +150,9 @@ def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
     # nothing moves
     import cv2
 
-    from grasp.framing import DEFAULT_SCALE, scale_for
-    from grasp.objdet_post import OnnxObjectDetector
-    from robot.simulated import SimWorld
-    from robot.simulated.tools import place_tool_scene
-    from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
-
-    world, tools = SimWorld(sim_calib), ToolWorld()
-    try:
-        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_311)))
-        rgb = world.render()[0]
-    finally:
-        tools.close()
-        world.close()
-    assert "file" not in {o.cls for o in placed} and "pliers" in {o.cls for o in placed}
-    det = OnnxObjectDetector(MODELS / "objdet.onnx")
-    scale = det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE)
+    placed, rgb, _ = _validation_frame(sim_calib, 50_311)
+    assert "file" not in placed and "pliers" in placed
+    det, scale = _shipped_detector(sim_calib)
     assert scale is not None  # the shipped detector states its object scale
     assert "file" in det.detect(rgb, conf=0.25, scale=scale).names  # a false one above the old threshold
     assert "file" not in det.detect(rgb, scale=scale).names  # ... but below the detector's own
@@ -154,59 +165,29 @@ def test_the_detectors_threshold_keeps_an_absent_tool_from_moving_the_arm(
     assert "joint_command" not in caplog.text
 
 
-@pytest.mark.skipif(
-    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
-    reason="needs models/objdet.onnx and the serve extra",
-)
+@needs_detector
 def test_a_screwdriver_cut_by_the_frames_edge_is_a_screwdriver(sim_calib):
     # validation scene 50129: a screwdriver whose handle lies out of view. objdet v4 called its shaft a spanner at
     # 0.92, which set the spanner's threshold to 0.93; v5 was fine-tuned on tools cut by the frame's edge
-    from grasp.framing import DEFAULT_SCALE, scale_for
-    from grasp.objdet_post import OnnxObjectDetector
-    from robot.simulated import SimWorld
-    from robot.simulated.tool_frames import tool_boxes
-    from robot.simulated.tools import place_tool_scene
-    from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
-
-    world, tools = SimWorld(sim_calib), ToolWorld()
-    try:
-        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_129)))
-        rgb, boxes = world.render()[0], tool_boxes(world, placed)
-    finally:
-        tools.close()
-        world.close()
+    _, rgb, boxes = _validation_frame(sim_calib, 50_129)
     assert [cls for cls, _ in boxes] == ["screwdriver"] and boxes[0][1][0] == 0  # cut by the left edge
-    det = OnnxObjectDetector(MODELS / "objdet.onnx")
-    found = det.detect(rgb, scale=det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE))
+    det, scale = _shipped_detector(sim_calib)
+    found = det.detect(rgb, scale=scale)
     assert found.names == ["screwdriver"], list(zip(found.names, found.scores, strict=True))
     assert det.info.conf_of("spanner") < 0.9  # no longer raised by this frame
 
 
-@pytest.mark.skipif(
-    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
-    reason="needs models/objdet.onnx and the serve extra",
-)
+@needs_detector
 def test_pliers_beside_a_hammer_are_pliers_not_a_file(sim_calib):
     # validation scene 50390: pliers beside a hammer. objdet v5 saw a file in them at 0.84, which set the file's
     # threshold to 0.85; v6, the same weights averaged over the eight symmetries of the input, finds the pliers
-    from grasp.framing import DEFAULT_SCALE, scale_for
-    from grasp.objdet_post import OnnxObjectDetector
     from grasp.onnx_contract import open_session
-    from robot.simulated import SimWorld
-    from robot.simulated.tools import place_tool_scene
-    from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 
-    world, tools = SimWorld(sim_calib), ToolWorld()
-    try:
-        placed = place_tool_scene(world, make_tool_scene(tools, scene_seed("heldout", 50_390)))
-        rgb = world.render()[0]
-    finally:
-        tools.close()
-        world.close()
-    assert sorted(o.cls for o in placed) == ["hammer", "pliers"]
+    placed, rgb, _ = _validation_frame(sim_calib, 50_390)
+    assert sorted(placed) == ["hammer", "pliers"]
     meta = open_session(MODELS / "objdet.onnx").get_modelmeta().custom_metadata_map
     assert len(json.loads(meta["symmetries"])) == 8
-    det = OnnxObjectDetector(MODELS / "objdet.onnx")
-    found = det.detect(rgb, scale=det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE))
+    det, scale = _shipped_detector(sim_calib)
+    found = det.detect(rgb, scale=scale)
     assert sorted(found.names) == ["hammer", "pliers"], list(zip(found.names, found.scores, strict=True))
     assert det.info.conf_of("file") < 0.6  # no longer raised by this frame
