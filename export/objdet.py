@@ -43,6 +43,7 @@ from grasp.objdet_post import (
     NMS_MODES,
     OBJDET_MODEL_NAME,
     OBJECT_SCALE_KEY,
+    SYMMETRIES_KEY,
     parse_class_conf,
 )
 from grasp.onnx_contract import open_session
@@ -51,7 +52,6 @@ OPSET = 17
 PARITY_ATOL = 1e-3  # pixels / score units
 
 
-SYMMETRIES_KEY = "symmetries"  # the input symmetries the graph averages over ([""]: none)
 TRAINING_OBJECT_SCALE = DEFAULT_SCALE  # sim tool scenes: 1.66 mm per pixel = Cornell's 1.16 mm at 0.7
 
 

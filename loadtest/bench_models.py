@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+from grasp.objdet_post import SYMMETRIES_KEY
 from grasp.onnx_contract import open_session
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,7 +73,7 @@ def _complexity(meta: dict[str, str]) -> dict[str, float]:
         return {}
     config = json.loads(meta["config"])
     if meta["model_name"] == "objdet":
-        model, views = ObjDet(ObjDetConfig.from_dict(config)), len(json.loads(meta.get("symmetries", '[""]')))
+        model, views = ObjDet(ObjDetConfig.from_dict(config)), len(json.loads(meta.get(SYMMETRIES_KEY, '[""]')))
     else:
         model, views = build_model(meta["model_name"], config), 1
     gflops = 2 * count_macs(model, int(meta["input_size"])) / 1e9 * views
