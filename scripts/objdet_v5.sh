@@ -3,7 +3,7 @@
 # scene is shifted toward the frame's edge, keeping the tools it cuts (robot.simulated.tool_frames --edge-shift-m),
 # with fresh unshifted cell frames and top-down scenes beside them so that it keeps what v4 learned; then v4's
 # per-class no-false-found thresholds chosen on the same validation tool scenes (50000-50599), and the held-out
-# cell-frame figures. Starts from models/checkpoints/objdet-v4.pt (v4); the shipped v5 checkpoint is models/checkpoints/objdet.pt.
+# cell-frame figures. Starts from models/checkpoints/objdet-v4.pt (v4); v5's checkpoint is models/checkpoints/objdet.pt (v6 shares it).
 # Usage: scripts/objdet_v5.sh [TIME_LIMIT_S=1800] [THREADS=2]   (about 20 min of data on 2 cores, then training)
 set -euo pipefail
 cd "$(dirname "$0")/.."
