@@ -33,7 +33,8 @@ import torch
 
 from export.onnx_export import ExportReport, PredictContract
 from grasp.framing import DEFAULT_SCALE
-from grasp.models.objdet import SYMMETRIES, ObjDet, SymmetryAveraged, load_objdet
+from grasp.models.objdet import ObjDet, SymmetryAveraged, load_objdet
+from grasp.models.symmetry import SYMMETRIES, parse_symmetries
 from grasp.objdet_post import (
     CLASS_CONF_KEY,
     CONF_KEY,
@@ -43,10 +44,9 @@ from grasp.objdet_post import (
     NMS_MODES,
     OBJDET_MODEL_NAME,
     OBJECT_SCALE_KEY,
-    SYMMETRIES_KEY,
     parse_class_conf,
 )
-from grasp.onnx_contract import open_session
+from grasp.onnx_contract import SYMMETRIES_KEY, open_session
 
 OPSET = 17
 PARITY_ATOL = 1e-3  # pixels / score units
@@ -170,11 +170,9 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(stamp(args.checkpoint, args.out, args.version, args.conf_threshold,
                                 class_thresholds=args.conf_thresholds, nms_mode=args.nms), indent=1))
         return
-    given = tuple(w.strip() for w in args.symmetries.split(",") if w.strip())
-    words = SYMMETRIES if args.symmetries == "all" else ("", *given)
     try:
         report = export_objdet(args.checkpoint, args.out, args.version, conf_threshold=args.conf_threshold,
-                               symmetries=words)
+                               symmetries=parse_symmetries(args.symmetries))
     except ValueError as e:
         raise SystemExit(f"export.objdet: {e}") from None
     print(json.dumps(report.to_dict(), indent=1))

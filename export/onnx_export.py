@@ -14,10 +14,12 @@ from torch import nn
 
 from grasp.framing import DEFAULT_SCALE
 from grasp.models import load_checkpoint
-from grasp.onnx_contract import INPUT_NAME, METADATA_KEYS, OUTPUT_NAMES, open_session
+from grasp.models.multigrasp import MultiGraspNet, SymmetryAveraged
+from grasp.onnx_contract import INPUT_NAME, METADATA_KEYS, OUTPUT_NAMES, SYMMETRIES_KEY, open_session
 
 OPSET = 17
 PARITY_ATOL = 1e-2  # pixels / score units; float32 kernels differ between torch and onnxruntime
+AVERAGED_SUFFIX = "-avg"  # model_name of a symmetry-averaged export: "multigrasp-avg", served as "multi-avg"
 
 
 class ExportError(RuntimeError):
@@ -51,7 +53,7 @@ def _metadata(ckpt: dict, model: nn.Module, version: str, checkpoint: Path) -> d
     cfg = ckpt["config"]
     metrics = ckpt.get("metrics", {})
     return {
-        "model_name": ckpt["arch"],
+        "model_name": ckpt["arch"] + (AVERAGED_SUFFIX if isinstance(model, SymmetryAveraged) else ""),
         "model_version": version,
         "input_size": str(model.config.input_size),
         "object_scale": str(DEFAULT_SCALE),
@@ -62,12 +64,18 @@ def _metadata(ckpt: dict, model: nn.Module, version: str, checkpoint: Path) -> d
         "val_accuracy": json.dumps({k: v for k, v in metrics.items() if k.startswith("top")}),
         "train_config": json.dumps(ckpt.get("train_config", {})),
         "checkpoint": checkpoint.name,
+        SYMMETRIES_KEY: json.dumps(list(getattr(model, "symmetries", ("",)))),
     }
 
 
 def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
-                check_images: np.ndarray | None = None, atol: float = PARITY_ATOL) -> ExportReport:
+                check_images: np.ndarray | None = None, atol: float = PARITY_ATOL,
+                symmetries: tuple[str, ...] = ("",)) -> ExportReport:
     """Export ``checkpoint`` to ``out`` (opset 17, dynamic batch), check it, and compare with torch.
+
+    ``symmetries`` other than ``("",)`` (multi-grasp only): the graph averages the net over those symmetries of
+    its input (:class:`grasp.models.multigrasp.SymmetryAveraged`; recorded as the ``symmetries`` metadata), and
+    the file is named ``multigrasp-avg``, so that a service serves it beside the plain net.
 
     Raises :class:`ExportError` (and leaves no file at ``out``) when the written model breaks the
     contract or onnxruntime and torch disagree by more than ``atol`` on ``check_images``, as timm's
@@ -79,6 +87,10 @@ def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
     """
     checkpoint, out = Path(checkpoint), Path(out)
     model, ckpt = load_checkpoint(checkpoint)
+    if tuple(symmetries) != ("",):
+        if not isinstance(model, MultiGraspNet):
+            raise ValueError(f"symmetry averaging is for multi-grasp nets, not {ckpt['arch']!r}")
+        model = SymmetryAveraged(model, tuple(symmetries))
     size = int(model.config.input_size)
     dummy = torch.zeros(1, 3, size, size)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -54,7 +54,6 @@ DEFAULT_CONF = 0.25  # detectors whose metadata has no conf_threshold
 CONF_KEY, OBJECT_SCALE_KEY = "conf_threshold", "object_scale"  # detector metadata_props
 CLASS_CONF_KEY = "conf_thresholds"  # metadata_props: JSON {class: threshold}; classes without one use CONF_KEY's
 NMS_KEY, NMS_CLASS, NMS_AGNOSTIC = "nms", "class", "agnostic"  # metadata_props: which boxes suppress which
-SYMMETRIES_KEY = "symmetries"  # metadata_props: JSON list of the input symmetries the graph averages over ([""]: none)
 NMS_MODES = (NMS_CLASS, NMS_AGNOSTIC)
 DEFAULT_IOU = 0.5
 DEFAULT_MAX_DET = 50

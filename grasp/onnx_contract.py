@@ -7,7 +7,7 @@ and ``grasp.evaluation``):
 * outputs ``rects`` float32 [N, K, 5] (network-input pixels, ``grasp.geometry``
   convention: cx, cy, w, h, theta) and ``scores`` float32 [N, K] in [0, 1];
 * ``metadata_props``: model_name, model_version, input_size, object_scale,
-  mean, std, anchors, config, val_accuracy, train_config, checkpoint
+  mean, std, anchors, config, val_accuracy, train_config, checkpoint, symmetries
   (the service needs :data:`REQUIRED_METADATA`).
 
 Execution providers (:class:`Placement`): ``cpu``, ``cuda`` and ``tensorrt`` (the last two need the
@@ -36,8 +36,11 @@ import numpy as np
 INPUT_NAME = "image"
 OUTPUT_NAMES = ("rects", "scores")
 REQUIRED_METADATA = ("model_name", "input_size", "object_scale")
+# JSON list of the input symmetries (grasp.models.symmetry) that the graph averages over, [""]: none; written for
+# grasp nets and the tool detector alike (files exported before it lack it: read them as [""])
+SYMMETRIES_KEY = "symmetries"
 METADATA_KEYS = ("model_name", "model_version", "input_size", "object_scale", "mean", "std", "anchors", "config",
-                 "val_accuracy", "train_config", "checkpoint")
+                 "val_accuracy", "train_config", "checkpoint", SYMMETRIES_KEY)
 
 # settings name -> onnxruntime provider, and the providers tried after it (node-level fallback)
 PROVIDERS = {"cpu": "CPUExecutionProvider", "cuda": "CUDAExecutionProvider",

@@ -19,6 +19,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", default=None, help="Cornell-format root whose images drive the parity check")
     p.add_argument("--atol", type=float, default=None,
                    help="largest torch-vs-onnxruntime difference accepted (default: export.PARITY_ATOL)")
+    p.add_argument("--symmetries", default="",
+                   help="multi-grasp: average the net over the input and these symmetries of it, comma-separated "
+                        "from h (mirrored left-right), v (top-bottom), t (transposed) and their products, or 'all'")
     p.add_argument("--triton", default=None, metavar="DIR",
                    help="also write an NVIDIA Triton model repository: DIR/<model_name>/config.pbtxt "
                         "(dynamic batching) and DIR/<model_name>/<version>/model.onnx")
@@ -28,6 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from export import export_onnx
     from export.onnx_export import PARITY_ATOL, ExportError
+    from grasp.models.symmetry import parse_symmetries
 
     images = None
     if args.data:
@@ -38,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
         images = np.stack([ds[int(i)].image for i in idx])
     try:
         report = export_onnx(args.checkpoint, args.out, args.version, images,
-                             PARITY_ATOL if args.atol is None else args.atol)
-    except ExportError as e:
+                             PARITY_ATOL if args.atol is None else args.atol,
+                             symmetries=parse_symmetries(args.symmetries))
+    except (ExportError, ValueError) as e:
         print(f"grasp export: {e}", file=sys.stderr)
         return 1
     out = report.to_dict()

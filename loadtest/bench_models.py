@@ -8,7 +8,8 @@ and images/s in three execution plans, measured side by side in one run:
   (``InferenceSession.run`` releases the GIL);
 * ``batch8``: one session with one thread per core, batch 8.
 
-The tool detector (``objdet``) is measured too: with ``--symmetries`` its graph runs once per symmetry.
+The tool detector (``objdet``) is measured too. A net exported with ``--symmetries`` (``multigrasp-avg``, the
+detector) runs its graph once per symmetry.
 
 Usage: python loadtest/bench_models.py [--models DIR|FILE.onnx ...] [--seconds 10] [--out report.json]
 (several ``--models``, e.g. the shipped folder and an older model file, are measured interleaved:
@@ -28,12 +29,11 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from grasp.objdet_post import SYMMETRIES_KEY
-from grasp.onnx_contract import open_session
+from grasp.onnx_contract import SYMMETRIES_KEY, open_session
 
 REPO = Path(__file__).resolve().parents[1]
 BATCH = 8
-BENCHED = ("multigrasp", "singlegrasp", "objdet")  # model_name metadata of the files measured
+BENCHED = ("multigrasp", "singlegrasp", "objdet")  # model_name metadata of the files measured (+ "-avg" variants)
 REPEATS = 3
 
 
@@ -63,19 +63,22 @@ def _throughput(sessions: list[ort.InferenceSession], batch: int, size: int, sec
     return sum(counts) / (time.perf_counter() - t0)
 
 
+def _arch(meta: dict[str, str]) -> str:
+    """The network a file holds: its model_name without a variant ("multigrasp-avg" -> "multigrasp")."""
+    return meta.get("model_name", "").partition("-")[0]
+
+
 def _complexity(meta: dict[str, str]) -> dict[str, float]:
-    """Parameters and GFLOPs per image; a detector averaged over input symmetries runs once per symmetry."""
+    """Parameters and GFLOPs per image; a net averaged over input symmetries runs once per symmetry."""
     try:
         from grasp.models import build_model
         from grasp.models.complexity import count_macs, count_params
         from grasp.models.objdet import ObjDet, ObjDetConfig
     except ImportError:  # torch not installed: skip the counts
         return {}
-    config = json.loads(meta["config"])
-    if meta["model_name"] == "objdet":
-        model, views = ObjDet(ObjDetConfig.from_dict(config)), len(json.loads(meta.get(SYMMETRIES_KEY, '[""]')))
-    else:
-        model, views = build_model(meta["model_name"], config), 1
+    config, arch = json.loads(meta["config"]), _arch(meta)
+    model = ObjDet(ObjDetConfig.from_dict(config)) if arch == "objdet" else build_model(arch, config)
+    views = len(json.loads(meta.get(SYMMETRIES_KEY, '[""]')))
     gflops = 2 * count_macs(model, int(meta["input_size"])) / 1e9 * views
     return {"params_M": count_params(model) / 1e6, "gflops": gflops}
 
@@ -92,7 +95,7 @@ def main() -> int:
     models: dict[str, tuple[Path, dict[str, str]]] = {}
     for path in files:
         meta = dict(_session(path, 1).get_modelmeta().custom_metadata_map)
-        if meta.get("model_name") in BENCHED:
+        if _arch(meta) in BENCHED:
             key = f"{meta['model_name']} v{meta.get('model_version')}"
             models[f"{key} ({path.name})" if key in models else key] = (path, meta)  # never overwrite one
     plans = {

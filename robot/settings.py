@@ -24,7 +24,7 @@ class RobotSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ROBOT_", extra="ignore")
 
     service: str = "localhost:50051"
-    model: str = "multi"
+    model: str = "multi-avg"  # the multi-grasp net averaged over the input's symmetries; "multi": 8x cheaper
     top_k: int = 10
     rule: str = ""  # object requests: the service's grasp rule (highest_score | nearest_centroid); "": default
     backend: str = "dry-run"

@@ -2,33 +2,37 @@
 # Calibration of the shipped multi-grasp score on held-out trials: objects 900-999, randomised physics, ranks 1..5
 # of 30 single-object + 5 clutter scenes per seed, seeds 1-4.  Writes runs/calibration-heldout/sS/ and
 # docs/figures/calibration-heldout.json + docs/figures/reliability-heldout.png (all seeds pooled).
-# Usage: bash scripts/calibration_heldout.sh [SEEDS...]        (from any directory)
+# Usage: bash scripts/calibration_heldout.sh [SEEDS...]        (from any directory; MODEL=file.onnx for another model,
+# OUT=prefix for its figures: OUT.json, OUT.png, runs under runs/<basename of OUT>/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
+MODEL=${MODEL:-models/multigrasp.onnx} OUT=${OUT:-docs/figures/calibration-heldout}
+runs=runs/$(basename "$OUT")
 for s in "${seeds[@]}"; do
-  "$PY" -m sim calibrate --model models/multigrasp.onnx --objects 900-999 --physics randomised --seed "$s" \
-      --single 30 --clutter 5 --ranks 5 --out "runs/calibration-heldout/s$s" --quiet > /dev/null
+  "$PY" -m sim calibrate --model "$MODEL" --objects 900-999 --physics randomised --seed "$s" \
+      --single 30 --clutter 5 --ranks 5 --out "$runs/s$s" --quiet > /dev/null
 done
-"$PY" - "${seeds[@]}" <<'PY'
+"$PY" - "$MODEL" "$OUT" "$runs" "${seeds[@]}" <<'PY'
 import json, statistics, sys
 from pathlib import Path
 import numpy as np
 from grasp.evaluation.calibration import expected_calibration_error, reliability, reliability_diagram
-seeds = [int(s) for s in sys.argv[1:]]
-records = [json.loads(Path(f"runs/calibration-heldout/s{s}/trials.json").read_text()) for s in seeds]
+model, out_prefix, runs = sys.argv[1:4]
+seeds = [int(s) for s in sys.argv[4:]]
+records = [json.loads(Path(f"{runs}/s{s}/trials.json").read_text()) for s in seeds]
 per_seed = [r["summary"]["ece"] for r in records]
 trials = [t for r in records for t in r["trials"]]
 s = np.array([t["score"] for t in trials]); y = np.array([t["lifted"] for t in trials])
 top = np.array([t["rank"] == 1 for t in trials])
-out = {"model": "models/multigrasp.onnx", "seeds": seeds, "objects": "900-999", "ranks": 5,
+out = {"model": model, "seeds": seeds, "objects": "900-999", "ranks": 5,
        "ece_per_seed": per_seed, "ece_mean": statistics.mean(per_seed), "ece_stdev": statistics.stdev(per_seed),
        "ece_pooled": expected_calibration_error(s, y), "ece_top1_pooled": expected_calibration_error(s[top], y[top]),
        "trials": len(trials), "lift_rate": float(y.mean()), "mean_score": float(s.mean()),
        "reliability": reliability(s, y)}
-Path("docs/figures/calibration-heldout.json").write_text(json.dumps(out, indent=1) + "\n")
-reliability_diagram(s, y, "docs/figures/reliability-heldout.png",
-                    f"shipped multi-grasp\nheld-out objects 900-999, seeds {', '.join(map(str, seeds))}")
+Path(f"{out_prefix}.json").write_text(json.dumps(out, indent=1) + "\n")
+png = "docs/figures/reliability-heldout.png" if out_prefix == "docs/figures/calibration-heldout" else f"{out_prefix}.png"
+reliability_diagram(s, y, png, f"{Path(model).stem}\nheld-out objects 900-999, seeds {', '.join(map(str, seeds))}")
 print(json.dumps({k: v for k, v in out.items() if k != "reliability"}))
 PY

@@ -16,11 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from sim.evaluate import EvaluateConfig, run_evaluation
-from sim.objects import VALIDATION_IDS
+from sim.objects import VALIDATION_OBJECTS
 from sim.planners import ModelPlanner, OnnxModel
 from sim.scene import Observation
-
-VALIDATION_OBJECTS = f"{VALIDATION_IDS.start}-{VALIDATION_IDS.stop - 1}"
 
 
 class ScaledOpening(ModelPlanner):

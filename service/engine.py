@@ -59,7 +59,7 @@ from service.metrics import Metrics
 
 log = logging.getLogger(__name__)
 
-MODEL_SUFFIX = "grasp"  # "multigrasp" is also called "multi"
+MODEL_SUFFIX = "grasp"  # "multigrasp" is also called "multi", and "multigrasp-avg" "multi-avg"
 GRASP, DETECTOR = "grasp", "detector"  # ModelInfo.kind
 DETECTOR_OBJECT_SCALE = 1.0  # reported for a detector that states no object scale (it sees letterboxed frames)
 EWMA_WEIGHT = 0.1  # of the newest batch in the service-time estimate behind Retry-After
@@ -102,8 +102,9 @@ class ModelInfo:
 
     @property
     def alias(self) -> str:
-        """Short API name: "multigrasp" -> "multi"."""
-        return self.name.removesuffix(MODEL_SUFFIX) or self.name
+        """Short API name: "multigrasp" -> "multi", "multigrasp-avg" -> "multi-avg"."""
+        base, sep, variant = self.name.partition("-")
+        return (base.removesuffix(MODEL_SUFFIX) or base) + sep + variant
 
 
 @dataclass(frozen=True)

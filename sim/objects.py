@@ -18,6 +18,7 @@ N_RANDOM_URDFS = 1000
 TRAIN_IDS = range(0, 900)
 EVAL_IDS = range(900, 1000)
 VALIDATION_IDS = range(800, 900)  # of the training ids: where recipes, thresholds and scales are chosen
+VALIDATION_OBJECTS = f"{VALIDATION_IDS.start}-{VALIDATION_IDS.stop - 1}"  # the same as an --objects value
 ID_POOLS = {"held-out": EVAL_IDS, "validation": VALIDATION_IDS}  # by name, for command lines
 
 # Named pybullet_data objects (URDF path, scale that fits a ~10 cm gripper).

@@ -17,6 +17,7 @@ with the anchor centre (ax, ay) at the patch centre.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from torch import nn
 
 from grasp.models.common import IMAGENET_MEAN, IMAGENET_STD, Normalize, conv_norm_act
 from grasp.models.efficientnet_lite import LITE_MEAN, LITE_STD, EfficientNetLite0, lite0_stride
+from grasp.models.symmetry import SYMMETRIES, apply_op, check_symmetries, transform
 
 # Offsets are clamped before exp() so an untrained net cannot overflow.
 MAX_LOG_SCALE = 4.0
@@ -183,12 +185,76 @@ class MultiGraspNet(nn.Module):
 
     def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Images -> (rects (N, K, 5), scores (N, K)), K = NA * H * W (export contract)."""
-        logits, offsets = self(x)
+        return self.contract(*self(x))
+
+    def contract(self, logits: torch.Tensor, offsets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Raw heads (N, NA, H, W), (N, NA, 5, H, W) -> the contract's rects (N, K, 5) and calibrated scores (N, K)."""
         rects = self.decode(offsets)
-        n = x.shape[0]
+        n = logits.shape[0]
         rects = rects.permute(0, 1, 3, 4, 2).reshape(n, -1, 5)
         if self.config.opening_scale != 1.0:
             rects = torch.cat([rects[..., :2], rects[..., 2:3] * self.config.opening_scale, rects[..., 3:]], -1)
         if (self.config.score_scale, self.config.score_shift) != (1.0, 0.0):
             logits = logits * self.config.score_scale + self.config.score_shift
         return rects, torch.sigmoid(logits).reshape(n, -1)
+
+
+# Each generator of grasp.models.symmetry is a reflection of the image: the angle maps as below (geometry.py's
+# convention, theta counter-clockwise on screen), so an angle offset changes sign; (tx, ty) are negated or swapped.
+_ANGLE_MAP = {"h": lambda t: -t, "v": lambda t: -t, "t": lambda t: math.pi / 2 - t}
+_ANCHOR_ATOL = 1e-3  # radians / pixels: anchors that one symmetry maps onto each other
+
+
+def anchor_permutation(anchors: list[list[float]], op: str) -> list[int]:
+    """perm[j] = the anchor that anchor j (w, h, theta) becomes under the generator ``op``.
+
+    ValueError when the anchors are not closed under it (k-means anchors need not be; the shipped ones,
+    six angles 30 degrees apart from 15, are closed under all eight symmetries).
+    """
+    perm = []
+    for w, h, theta in anchors:
+        mapped = _ANGLE_MAP[op](theta)
+        match = [i for i, (wi, hi, ti) in enumerate(anchors)
+                 if abs(wi - w) < _ANCHOR_ATOL and abs(hi - h) < _ANCHOR_ATOL
+                 and abs(math.remainder(ti - mapped, math.pi)) < _ANCHOR_ATOL]
+        if len(match) != 1:
+            raise ValueError(f"anchor {(w, h, theta)} has no unique image under symmetry {op!r}: "
+                             "these anchors are not closed under it")
+        perm.append(match[0])
+    return perm
+
+
+class SymmetryAveraged(nn.Module):
+    """A :class:`MultiGraspNet` whose ``predict`` averages its raw heads over ``symmetries`` of the input.
+
+    Each transformed image's score logits and offsets are mapped back to the untransformed grid and anchors
+    (cell for cell and anchor for anchor: the grid is square and symmetric, the anchors closed under the
+    symmetries), averaged, then decoded and calibrated as the net's own ``predict``. ``("",)`` is the net itself.
+    """
+
+    def __init__(self, model: MultiGraspNet, symmetries: tuple[str, ...] = SYMMETRIES) -> None:
+        super().__init__()
+        self.model, self.symmetries, self.config = model, check_symmetries(symmetries), model.config
+        ops = {op for word in self.symmetries for op in word}
+        self.perms = {op: anchor_permutation(model.config.anchors, op) for op in ops}
+
+    def _undo(self, logits: torch.Tensor, offsets: torch.Tensor, word: str) -> tuple[torch.Tensor, torch.Tensor]:
+        for op in reversed(word):  # each generator is its own inverse, and so is its anchor permutation
+            perm = self.perms[op]
+            logits, offsets = apply_op(logits, op)[:, perm], apply_op(offsets, op)[:, perm]
+            tx, ty, tw, th, tt = offsets.unbind(2)
+            tx, ty = {"h": (-tx, ty), "v": (tx, -ty), "t": (ty, tx)}[op]
+            offsets = torch.stack([tx, ty, tw, th, -tt], 2)
+        return logits, offsets
+
+    def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images (N, 3, S, S) -> rects (N, K, 5), scores (N, K), as :meth:`MultiGraspNet.predict`.
+
+        The transformed images run as one batch (N * len(symmetries)).
+        """
+        n_views = len(self.symmetries)
+        logits, offsets = self.model(torch.cat([transform(x, w) for w in self.symmetries]))
+        views = [self._undo(lg, off, w) for lg, off, w in
+                 zip(logits.chunk(n_views), offsets.chunk(n_views), self.symmetries, strict=True)]
+        return self.model.contract(torch.stack([lg for lg, _ in views]).mean(0),
+                                   torch.stack([off for _, off in views]).mean(0))

@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from grasp.models.common import IMAGENET_MEAN, IMAGENET_STD, Normalize
+from grasp.models.symmetry import SYMMETRIES, apply_op, check_symmetries, transform
 
 ARCH = "objdet"
 MAX_LOG_DISTANCE = 6.0  # exp(6) strides: more than any box in the input
@@ -127,20 +128,13 @@ class ObjDet(nn.Module):
         return boxes, scores
 
 
-# The eight symmetries of the square, as words in h (mirror left-right), v (mirror top-bottom) and t (transpose:
-# x <-> y), applied left to right. Training augments with all eight (grasp.training.objdet.augment).
-SYMMETRIES = ("", "h", "v", "hv", "t", "th", "tv", "thv")
 _LTRB = {"h": (2, 1, 0, 3), "v": (0, 3, 2, 1), "t": (1, 0, 3, 2)}  # where l, t, r, b go under each generator
-
-
-def _apply(x: torch.Tensor, op: str) -> torch.Tensor:
-    return {"h": lambda a: a.flip(-1), "v": lambda a: a.flip(-2), "t": lambda a: a.transpose(-1, -2)}[op](x)
 
 
 def _undo(raw: torch.Tensor, word: str) -> torch.Tensor:
     """Raw maps (N, 5 + C, h, w) of an image transformed by ``word`` -> the maps of the untransformed image."""
     for op in reversed(word):  # each generator is its own inverse
-        raw = _apply(raw, op)
+        raw = apply_op(raw, op)
         order = [1 + i for i in _LTRB[op]]
         raw = torch.cat([raw[:, :1], raw[:, order], raw[:, 5:]], dim=1)
     return raw
@@ -156,23 +150,14 @@ class SymmetryAveraged(nn.Module):
 
     def __init__(self, model: ObjDet, symmetries: tuple[str, ...] = SYMMETRIES) -> None:
         super().__init__()
-        unknown = [w for w in symmetries if w not in SYMMETRIES]
-        if not symmetries or unknown:
-            raise ValueError(f"symmetries must be a non-empty subset of {SYMMETRIES}, got {symmetries}")
-        self.model, self.symmetries, self.config = model, tuple(symmetries), model.config
+        self.model, self.symmetries, self.config = model, check_symmetries(symmetries), model.config
 
     def predict(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """image (N, 3, S, S) -> boxes (N, K, 4), scores (N, K, C), as :meth:`ObjDet.predict`.
 
         The transformed images run as one batch (N * len(symmetries)).
         """
-        views = []
-        for word in self.symmetries:
-            x = image
-            for op in word:
-                x = _apply(x, op)
-            views.append(x)
-        raws = self.model(torch.cat(views)).chunk(len(self.symmetries))
+        raws = self.model(torch.cat([transform(image, w) for w in self.symmetries])).chunk(len(self.symmetries))
         raw = torch.cat([_undo(r, w) for r, w in zip(raws, self.symmetries, strict=True)])
         obj, boxes, cls, _ = self.model.decode(raw)
         scores = torch.sigmoid(obj)[..., None] * torch.softmax(cls, dim=-1)

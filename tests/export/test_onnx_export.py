@@ -14,7 +14,8 @@ from export import export_onnx
 from export.onnx_export import PARITY_ATOL, ExportError, check_contract
 from grasp.data import CornellDataset
 from grasp.models import build_model, save_checkpoint
-from grasp.onnx_contract import METADATA_KEYS
+from grasp.models.symmetry import SYMMETRIES
+from grasp.onnx_contract import METADATA_KEYS, SYMMETRIES_KEY
 
 CORNELL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cornell-crops"
 
@@ -80,3 +81,24 @@ def test_lite0_networks_export_within_tolerance(tmp_path, arch, cfg):
     assert report.max_abs_diff["rects"] < PARITY_ATOL
     meta = onnx.load(str(tmp_path / "m.onnx")).metadata_props
     assert json.loads({p.key: p.value for p in meta}["mean"]) == [127.0, 127.0, 127.0]
+
+
+def test_symmetry_averaged_export_matches_torch_and_is_mirror_blind(tmp_path):
+    anchors = [[30.0, 15.0, float(np.radians(a))] for a in (-75, -45, -15, 15, 45, 75)]
+    model = build_model("multigrasp", {"anchors": anchors})
+    for p in model.parameters():  # far from the init, where the plain net sees a mirror image differently
+        p.data.normal_(0, 0.1)
+    save_checkpoint(tmp_path / "m.pt", model)
+    report = export_onnx(tmp_path / "m.pt", tmp_path / "avg.onnx", check_images=_images(), symmetries=SYMMETRIES)
+    assert max(report.max_abs_diff.values()) < PARITY_ATOL
+    assert json.loads(report.metadata[SYMMETRIES_KEY]) == list(SYMMETRIES)
+    assert report.metadata["model_name"] == "multigrasp-avg"
+    assert json.loads(export_onnx(tmp_path / "m.pt", tmp_path / "plain.onnx").metadata[SYMMETRIES_KEY]) == [""]
+    x = np.ascontiguousarray(_images(1).transpose(0, 3, 1, 2), dtype=np.float32)
+    for name, blind in (("avg.onnx", True), ("plain.onnx", False)):
+        sess = ort.InferenceSession(str(tmp_path / name), providers=["CPUExecutionProvider"])
+        (s,), (s_mirror,) = (sess.run(["scores"], {"image": v})[0] for v in (x, x[..., ::-1].copy()))
+        assert np.allclose(np.sort(s), np.sort(s_mirror), atol=1e-5) == blind
+    save_checkpoint(tmp_path / "s.pt", build_model("singlegrasp", {"width_mult": 0.125}))
+    with pytest.raises(ValueError, match="multi-grasp"):
+        export_onnx(tmp_path / "s.pt", tmp_path / "s.onnx", symmetries=("", "h"))

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from export.objdet import export_objdet, stamp
-from grasp.models.objdet import SYMMETRIES, ObjDet, ObjDetConfig, SymmetryAveraged, load_objdet
+from grasp.models.objdet import ObjDet, ObjDetConfig, SymmetryAveraged, load_objdet
+from grasp.models.symmetry import SYMMETRIES
 from grasp.objdet_post import DEFAULT_CONF, LAYOUT_GRASP, OnnxObjectDetector
 from grasp.training.objdet import ObjDetTrainConfig, augment, build_objdet_targets, initial_model, train_objdet
 from sim.tool_scenes import ToolSceneConfig, write_dataset

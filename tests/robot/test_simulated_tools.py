@@ -181,8 +181,7 @@ def test_a_screwdriver_cut_by_the_frames_edge_is_a_screwdriver(sim_calib):
 def test_pliers_beside_a_hammer_are_pliers_not_a_file(sim_calib):
     # validation scene 50390: pliers beside a hammer. objdet v5 saw a file in them at 0.84, which set the file's
     # threshold to 0.85; v6, the same weights averaged over the eight symmetries of the input, finds the pliers
-    from grasp.objdet_post import SYMMETRIES_KEY
-    from grasp.onnx_contract import open_session
+    from grasp.onnx_contract import SYMMETRIES_KEY, open_session
 
     placed, rgb, _ = _validation_frame(sim_calib, 50_390)
     assert sorted(placed) == ["hammer", "pliers"]

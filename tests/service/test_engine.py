@@ -6,6 +6,7 @@ import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import CancelledError
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -151,6 +152,7 @@ def test_engine_resolves_names_and_aliases(models_dir):
     engine = Engine(find_models(models_dir), EngineConfig(), Metrics())
     assert engine.runner("multi") is engine.runner("multigrasp")
     assert engine.runner("single").info.name == "singlegrasp"
+    assert replace(engine.runner("multi").info, name="multigrasp-avg").alias == "multi-avg"  # an averaged export
     with pytest.raises(ServiceError) as info:
         engine.runner("triple")
     assert info.value.kind is ErrorKind.INVALID_ARGUMENT and "multi" in info.value.message
