@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 from robot.detections import GraspCandidates, from_result
@@ -48,6 +49,7 @@ class InsecureSettings(ValueError):
 
 
 DETECT_TIMEOUT_S = 5.0  # deadline of one unary Detect (the robot's settings default to it too)
+HEALTH_POLL_S = 0.2  # between grpc.health.v1 checks while the service loads its models
 CONNECT_TIMEOUT_S = 3.0  # wait for the channel to be ready
 
 
@@ -168,11 +170,32 @@ class GraspClient:
         self._stub = grasp_pb2_grpc.GraspDetectorStub(self._channel)
 
     def wait_ready(self) -> None:
-        """Block until the channel connects, or raise :class:`ServiceUnavailable`."""
+        """Block until the channel connects and the service serves, or raise :class:`ServiceUnavailable`.
+
+        The service listens before its models are loaded and answers UNAVAILABLE until they are, so this also
+        waits for ``grpc.health.v1`` to say SERVING, within the same ``connect_timeout_s``. A server without
+        the health service counts as serving once connected.
+        """
+        s = self.settings
+        deadline = time.monotonic() + s.connect_timeout_s
         try:
-            grpc.channel_ready_future(self._channel).result(timeout=self.settings.connect_timeout_s)
+            grpc.channel_ready_future(self._channel).result(timeout=s.connect_timeout_s)
         except grpc.FutureTimeoutError as e:
-            raise ServiceUnavailable(_not_reachable(self.settings)) from e
+            raise ServiceUnavailable(_not_reachable(s)) from e
+        health = health_pb2_grpc.HealthStub(self._channel)
+        while True:
+            try:
+                reply = health.Check(health_pb2.HealthCheckRequest(), timeout=max(deadline - time.monotonic(), 0.1))
+            except grpc.RpcError as e:
+                if e.code() == grpc.StatusCode.UNIMPLEMENTED:
+                    return
+                raise ServiceUnavailable(f"health check on {s.target} failed: {e.code().name}: {e.details()}") from e
+            if reply.status == health_pb2.HealthCheckResponse.SERVING:
+                return
+            if time.monotonic() + HEALTH_POLL_S > deadline:
+                raise ServiceUnavailable(f"grasp service at {s.target} connected but not serving within "
+                                         f"{s.connect_timeout_s} s (still loading its models?)")
+            time.sleep(HEALTH_POLL_S)
 
     def detect(self, frame: CapturedFrame) -> GraspCandidates:
         """One frame -> its ranked grasps; :class:`UnansweredFrame` if the result is another frame's."""

@@ -18,6 +18,7 @@ wait $a
 "$PY" -m service --models "$models" --grpc-port 50313 --http-port 18313 --host 127.0.0.1 > "$out/service.log" 2>&1 &
 svc=$!
 trap 'kill $svc 2>/dev/null || true' EXIT
+PYTHON=$PY bash scripts/wait_ready.sh 18313
 for s in 100 101; do
   "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
       ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} ${NO_REFIT:+--no-refit} --service 127.0.0.1:50313 \

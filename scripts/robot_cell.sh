@@ -3,7 +3,7 @@
 # v3 side by side: seeds 1-4 x 30 trials each (seed 0 was used while developing).  Each model set is served by
 # its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in docs/figures/robot-cell/
 # and docs/figures/robot-pick-sim.json.
-# Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory; SETS="name:models-folder ..." for other
+# Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory; SETS="name:models-folder[:model] ..." for other
 # model sets, SUMMARY=file for the summary's path, ATTEMPTS=N / CARRY=R / NO_REFIT=1 for robot pick --attempts / --carry-speed-ratio / --no-refit)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,16 +13,19 @@ TRIALS=${TRIALS:-30}
 mkdir -p runs/robot-cell runs/models-v3
 cp models/objdet.onnx models/singlegrasp.onnx runs/models-v3/
 git show cd1e33f:models/multigrasp.onnx > runs/models-v3/multigrasp.onnx
-SETS=${SETS:-"shipped:models v3:runs/models-v3"}
+SETS=${SETS:-"shipped:models v3:runs/models-v3:multi"}  # name:folder[:model the robot asks for, default its own]
 SUMMARY=${SUMMARY:-docs/figures/robot-pick-sim.json}
 for set in $SETS; do
-  name=${set%%:*} dir=${set#*:}
+  name=${set%%:*} rest=${set#*:}
+  dir=${rest%%:*} model=${rest#"${rest%%:*}"}
+  model=${model#:}
   "$PY" -m service --models "$dir" --grpc-port 50991 --http-port 18991 --host 127.0.0.1 \
       > "runs/robot-cell/service-$name.log" 2>&1 &
   svc=$!
   trap 'kill $svc 2>/dev/null || true' EXIT
+  PYTHON=$PY bash scripts/wait_ready.sh 18991
   for s in "${seeds[@]}"; do
-    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml \
+    "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${model:+--model "$model"} \
         ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} ${NO_REFIT:+--no-refit} --service 127.0.0.1:50991 \
         --trials "$TRIALS" --seed "$s" --report "runs/robot-cell/$name-s$s.json" > /dev/null
   done

@@ -24,11 +24,7 @@ GRASP_SESSIONS=1 nice -n 10 "$PY" -m service --models "$MODELS" --grpc-port "$GR
     --host 127.0.0.1 > "runs/tools-cell/service-$GRPC_PORT.log" 2>&1 &
 SERVICE=$!
 trap 'kill $SERVICE' EXIT
-for _ in $(seq 120); do  # models loaded and warm
-  "$PY" -c "import urllib.request as u; u.urlopen('http://127.0.0.1:$HTTP_PORT/v2/health/ready', timeout=2)" \
-      2> /dev/null && break
-  sleep 1
-done
+PYTHON=$PY bash scripts/wait_ready.sh "$HTTP_PORT" 120  # models loaded and warm
 TOOLS=${TOOLS:-"hammer screwdriver wrench pliers spanner file"}
 for tool in $TOOLS; do
   for seed in $SEEDS; do

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import grpc
 import numpy as np
+from grpc_health.v1 import health, health_pb2_grpc
 
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 from robot.pose import pixel_rays, project
@@ -125,9 +126,10 @@ class FakeDetector(grasp_pb2_grpc.GraspDetectorServicer):
             yield self._answer(frame)
 
 
-def serve(servicer: FakeDetector, port: int = 0,
-          credentials: grpc.ServerCredentials | None = None) -> tuple[grpc.Server, int]:
-    """Start a real gRPC server on 127.0.0.1 (any free port when 0); TLS with ``credentials``."""
+def serve(servicer: FakeDetector, port: int = 0, credentials: grpc.ServerCredentials | None = None,
+          health: health.HealthServicer | None = None) -> tuple[grpc.Server, int]:
+    """Start a real gRPC server on 127.0.0.1 (any free port when 0); TLS with ``credentials``; with ``health``
+    it also answers grpc.health.v1 (the fake without it answers UNIMPLEMENTED there)."""
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=4),
         options=[
@@ -138,6 +140,8 @@ def serve(servicer: FakeDetector, port: int = 0,
         ],
     )
     grasp_pb2_grpc.add_GraspDetectorServicer_to_server(servicer, server)
+    if health is not None:
+        health_pb2_grpc.add_HealthServicer_to_server(health, server)
     address = f"127.0.0.1:{port}"
     bound = (server.add_insecure_port(address) if credentials is None
              else server.add_secure_port(address, credentials))

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 import pytest
+from grpc_health.v1 import health, health_pb2
 from robot_testlib import FakeDetector, grid_grasps, serve
 
 from robot.sources import CallableSource
@@ -66,6 +68,24 @@ def test_detect_deadline_and_unreachable_service(fake_service):
         pytest.raises(ServiceUnavailable, match="not reachable"),
     ):
         client.wait_ready()
+
+
+def test_wait_ready_waits_until_the_service_serves():
+    # the real service listens before its models load and says NOT_SERVING until then
+    checker = health.HealthServicer()
+    checker.set("", health_pb2.HealthCheckResponse.NOT_SERVING)
+    server, port = serve(FakeDetector(), health=checker)
+    try:
+        with (GraspClient(_fast(f"127.0.0.1:{port}", connect_timeout_s=0.5)) as client,
+              pytest.raises(ServiceUnavailable, match="not serving within 0.5 s")):
+            client.wait_ready()
+        threading.Timer(0.4, checker.set, ("", health_pb2.HealthCheckResponse.SERVING)).start()
+        with GraspClient(_fast(f"127.0.0.1:{port}", connect_timeout_s=5.0)) as client:
+            t0 = time.monotonic()
+            client.wait_ready()
+            assert time.monotonic() - t0 >= 0.3
+    finally:
+        server.stop(grace=None)
 
 
 def test_stream_answers_every_frame_of_a_finite_source(fake_service):
