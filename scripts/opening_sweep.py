@@ -15,8 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.evaluate import EvaluateConfig, run_evaluation
-from sim.objects import VALIDATION_OBJECTS
+from sim.evaluate import validation_sweep
 from sim.planners import ModelPlanner, OnnxModel
 from sim.scene import Observation
 
@@ -47,11 +46,8 @@ def main() -> None:
     args = ap.parse_args()
     model = OnnxModel(args.model)
     planners = [ScaledOpening(model, k) for k in args.scales]
-    cfg = EvaluateConfig(single_scenes=args.single, clutter_scenes=args.clutter, objects=VALIDATION_OBJECTS,
-                         seed=args.seed)
-    res = run_evaluation(cfg, planners, args.out)
-    rows = {p.factor: {"single": res["single"][p.name]["success_rate"],
-                       "clutter_attempts": res["clutter"][p.name]["attempt_success_rate"]} for p in planners}
+    by_name = validation_sweep(planners, args.out, args.seed, args.single, args.clutter)
+    rows = {p.factor: by_name[p.name] for p in planners}
     best = max(rows, key=lambda k: (rows[k]["single"] + rows[k]["clutter_attempts"]) / 2)
     (args.out / "sweep.json").write_text(json.dumps({"model": str(args.model), "config": vars(args) | {
         "model": str(args.model), "out": str(args.out)}, "rows": rows, "chosen": best}, indent=1))

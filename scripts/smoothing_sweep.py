@@ -20,8 +20,7 @@ from grasp.framing import frame_to_input
 from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES
 from grasp.postprocess import rank_grasps
 from sim.camera import frame_scale
-from sim.evaluate import EvaluateConfig, run_evaluation
-from sim.objects import VALIDATION_OBJECTS
+from sim.evaluate import validation_sweep
 from sim.planners import OnnxModel
 from sim.scene import Observation
 
@@ -59,10 +58,7 @@ def main() -> None:
     args = ap.parse_args()
     model = OnnxModel(args.model)
     planners = [Smoothed(model, lam) for lam in args.lambdas]
-    cfg = EvaluateConfig(single_scenes=120, clutter_scenes=30, objects=VALIDATION_OBJECTS, seed=args.seed)
-    res = run_evaluation(cfg, planners, args.out)
-    rows = {p.name: {"single": res["single"][p.name]["success_rate"],
-                     "clutter_attempts": res["clutter"][p.name]["attempt_success_rate"]} for p in planners}
+    rows = validation_sweep(planners, args.out, args.seed)
     report = {"model": str(args.model), "seed": args.seed, "rows": rows}
     (args.out / "sweep.json").write_text(json.dumps(report, indent=1))
     print(json.dumps(rows))

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from grasp.geometry import to_corners
 from sim.defaults import EVAL_OBJECTS
-from sim.objects import parse_objects
+from sim.objects import VALIDATION_OBJECTS, parse_objects
 from sim.planners import Planner
 from sim.randomise import DrawOptions
 from sim.scene import IMAGE_SIZE, PHYSICS_MODES, SceneSpec, World, make_scene
@@ -249,6 +249,16 @@ def run_evaluation(
     for (name, setting), ts in tiles.items():
         contact_sheet(ts, out / f"sheet_{name}_{setting}.png")
     return results
+
+
+def validation_sweep(planners: list[Planner], out: str | Path, seed: int, single: int = 120,
+                     clutter: int = 30) -> dict[str, dict[str, float]]:
+    """Each planner's top grasp on the same validation scenes (objects 800-899, where recipes are chosen):
+    ``{planner name: {"single": success rate, "clutter_attempts": attempt success rate}}``."""
+    cfg = EvaluateConfig(single_scenes=single, clutter_scenes=clutter, objects=VALIDATION_OBJECTS, seed=seed)
+    res = run_evaluation(cfg, planners, out)
+    return {p.name: {"single": res["single"][p.name]["success_rate"],
+                     "clutter_attempts": res["clutter"][p.name]["attempt_success_rate"]} for p in planners}
 
 
 def summarise(attempts: list[Attempt], clearance: dict[str, dict], seconds: dict[str, float]) -> dict:

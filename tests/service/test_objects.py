@@ -288,7 +288,8 @@ def test_each_requested_class_at_its_own_threshold_and_the_robot_stays_still(tmp
         assert 0.75 <= 0.9 * level < 0.8
         assert pliers["found"] is False and pliers["grasps"] == [] and "no pliers" in pliers["message"]
         code = main(["pick", "--config", str(ROBOT_CONFIGS / "sim_fixed_camera.yaml"), "--service",
-                     run.grpc_target, "--source", str(frames), "--object", "pliers"])  # fmt: skip
+                     run.grpc_target, "--source", str(frames), "--object", "pliers",
+                     "--model", "multi"])  # the stand-ins have no multi-avg  # fmt: skip
     assert code == EXIT_REFUSED
     assert "no pliers on the table" in caplog.text and "nothing moved" in caplog.text
     assert "joint_command" not in caplog.text

@@ -14,7 +14,7 @@ import pytest
 from grasp.geometry import angle_diff, to_corners
 from grasp.postprocess import grasps_to_json
 from sim.cli import main
-from sim.evaluate import CLUTTER_FACTOR, EvaluateConfig, eval_scenes, run_evaluation
+from sim.evaluate import CLUTTER_FACTOR, EvaluateConfig, eval_scenes, run_evaluation, validation_sweep
 from sim.objects import parse_objects
 from sim.planners import (
     HeuristicPlanner,
@@ -81,6 +81,19 @@ def test_heuristic_beats_random_on_single_objects(tmp_path):
     res = run_evaluation(cfg, [HeuristicPlanner(), RandomPlanner()], tmp_path, progress=False)
     assert res["single"]["heuristic"]["success_rate"] >= 5 / 6
     assert res["single"]["heuristic"]["success_rate"] > res["single"]["random"]["success_rate"]
+
+
+def test_validation_sweep_runs_the_planners_on_validation_objects(tmp_path):
+    """The sweeps' shared helper: the rates of a plain run on objects 800-899, one row per planner."""
+    planners = [HeuristicPlanner(), RandomPlanner()]
+    rows = validation_sweep(planners, tmp_path / "sweep", seed=3, single=3, clutter=1)
+    cfg = EvaluateConfig(single_scenes=3, clutter_scenes=1, objects="800-899", seed=3)
+    res = run_evaluation(cfg, planners, tmp_path / "plain", progress=False)
+    assert set(rows) == {"heuristic", "random"}
+    for name, row in rows.items():
+        assert row == {"single": res["single"][name]["success_rate"],
+                       "clutter_attempts": res["clutter"][name]["attempt_success_rate"]}
+    assert json.loads((tmp_path / "sweep" / "results.json").read_text())["config"]["objects"] == "800-899"
 
 
 class _GraspHandler(BaseHTTPRequestHandler):
