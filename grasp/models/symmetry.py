@@ -1,9 +1,10 @@
-"""The eight symmetries of the square input, shared by the detectors that average over them.
+"""The eight symmetries of the square input, shared by the nets that average over them.
 
 A symmetry is a word in ``h`` (mirror left-right), ``v`` (mirror top-bottom) and ``t`` (transpose: x <-> y),
-applied left to right; each generator is its own inverse. Training augments with all eight, so every view is
-a valid look at the table, and a net averaged over them (``SymmetryAveraged`` in :mod:`grasp.models.objdet`
-and :mod:`grasp.models.multigrasp`) scores a frame and its mirror images alike.
+applied left to right; each generator is its own inverse. The camera looks straight down, the tool detector is
+trained with all eight and the grasp nets with every rotation, so every view is a valid look at the table; a
+net averaged over them (``SymmetryAveraged`` in :mod:`grasp.models.objdet` and :mod:`grasp.models.multigrasp`)
+scores a frame and its mirror images alike.
 """
 
 from __future__ import annotations
