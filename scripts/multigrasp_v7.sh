@@ -4,12 +4,14 @@
 # No training.  1. the choice on validation objects 800-899 (seeds 100-102): v4, four and eight symmetries;
 # 2. the score calibrated on validation trials (seed 101), as v4's was; 3. held out (objects 900-999, seeds 1-4):
 # the simulation beside v4 and the mask heuristic, and the calibration.  About 45 min on 2 cores.
-# Usage: bash scripts/multigrasp_v7.sh [STAGE...]   (stages: choose calibrate heldout; default all; from any directory)
+# 4. (stage clutter) held-out clutter at 20 scenes a seed, v7, v4 and the heuristic.
+# Usage: bash scripts/multigrasp_v7.sh [STAGE...]   (stages: choose calibrate heldout clutter; default all; from any
+# directory)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 RUN=${RUN:-runs/mg7}
-stages=("$@"); [ ${#stages[@]} -gt 0 ] || stages=(choose calibrate heldout)
+stages=("$@"); [ ${#stages[@]} -gt 0 ] || stages=(choose calibrate heldout clutter)
 mkdir -p "$RUN"
 export_() { "$PY" -m grasp_cli export "$1" --out "$2" --version 7 --data ../shared/data/cornell-crops --symmetries "$3" > /dev/null; }
 evaluate() {  # NAME MODEL OBJECTS SEED BASELINES OUT SINGLE CLUTTER
@@ -41,5 +43,12 @@ heldout)
   done
   "$PY" scripts/sim_table.py "$RUN"/heldout-*-s[1-4] --out docs/figures/sim-compare-v7.json
   MODEL=models/multigrasp-avg.onnx OUT=docs/figures/calibration-heldout-v7 bash scripts/calibration_heldout.sh ;;
-*) echo "unknown stage $stage (choose calibrate heldout)" >&2; exit 2 ;;
+clutter)
+  for s in 1 2 3 4; do
+    evaluate multigrasp-v7 models/multigrasp-avg.onnx 900-999 "$s" heuristic "$RUN/clutter20-s$s" 0 20 &
+    evaluate multigrasp-v4 models/multigrasp.onnx 900-999 "$s" none "$RUN/clutter20-v4-s$s" 0 20
+    wait
+  done
+  "$PY" scripts/sim_table.py "$RUN"/clutter20-*s[1-4] --out docs/figures/sim-clutter20-v7.json ;;
+*) echo "unknown stage $stage (choose calibrate heldout clutter)" >&2; exit 2 ;;
 esac; done

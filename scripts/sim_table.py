@@ -24,6 +24,8 @@ def table(runs: list[Path]) -> dict:
         res = json.loads((run / "results.json").read_text())
         for planner in res["single"]:
             for figure, (part, key) in FIGURES.items():
+                if res[part][planner][key] is None:  # a run without scenes of that setting
+                    continue
                 row = rows.setdefault(planner, {}).setdefault(figure, {"per_seed": [], "seeds": []})
                 row["per_seed"].append(res[part][planner][key])
                 row["seeds"].append(res["config"]["seed"])
