@@ -18,6 +18,13 @@ evaluate() {  # NAME MODEL OBJECTS SEED BASELINES OUT SINGLE CLUTTER
   OMP_NUM_THREADS=1 "$PY" -m sim evaluate --model "$2" --name "$1" --objects "$3" --seed "$4" --baselines "$5" \
       --single "$7" --clutter "$8" --physics randomised --quiet --out "$6" > /dev/null
 }
+side_by_side() {  # V7_RUN V7_BASELINES V4_RUN V4_BASELINES SINGLE CLUTTER: held out, seeds 1-4, two lanes
+  for s in 1 2 3 4; do
+    evaluate multigrasp-v7 models/multigrasp-avg.onnx 900-999 "$s" "$2" "$1-s$s" "$5" "$6" &
+    evaluate multigrasp-v4 models/multigrasp.onnx 900-999 "$s" "$4" "$3-s$s" "$5" "$6"
+    wait
+  done
+}
 for stage in "${stages[@]}"; do case $stage in
 choose)
   export_ models/checkpoints/multigrasp.pt "$RUN/multigrasp-sym8.onnx" all
@@ -36,19 +43,11 @@ calibrate)
       --trials "$RUN/calibration-val/trials.json" --out models/checkpoints/multigrasp-avg.pt
   export_ models/checkpoints/multigrasp-avg.pt models/multigrasp-avg.onnx all ;;
 heldout)
-  for s in 1 2 3 4; do
-    evaluate multigrasp-v7 models/multigrasp-avg.onnx 900-999 "$s" none "$RUN/heldout-v7-s$s" 30 5 &
-    evaluate multigrasp-v4 models/multigrasp.onnx 900-999 "$s" heuristic "$RUN/heldout-v4-s$s" 30 5
-    wait
-  done
+  side_by_side "$RUN/heldout-v7" none "$RUN/heldout-v4" heuristic 30 5
   "$PY" scripts/sim_table.py "$RUN"/heldout-*-s[1-4] --out docs/figures/sim-compare-v7.json
   MODEL=models/multigrasp-avg.onnx OUT=docs/figures/calibration-heldout-v7 bash scripts/calibration_heldout.sh ;;
 clutter)
-  for s in 1 2 3 4; do
-    evaluate multigrasp-v7 models/multigrasp-avg.onnx 900-999 "$s" heuristic "$RUN/clutter20-s$s" 0 20 &
-    evaluate multigrasp-v4 models/multigrasp.onnx 900-999 "$s" none "$RUN/clutter20-v4-s$s" 0 20
-    wait
-  done
+  side_by_side "$RUN/clutter20" heuristic "$RUN/clutter20-v4" none 0 20
   "$PY" scripts/sim_table.py "$RUN"/clutter20-*s[1-4] --out docs/figures/sim-clutter20-v7.json ;;
 *) echo "unknown stage $stage (choose calibrate heldout clutter)" >&2; exit 2 ;;
 esac; done
