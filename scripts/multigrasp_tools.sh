@@ -2,7 +2,8 @@
 # The shipped multi-grasp net fine-tuned with generated scenes added (scripts/train_v5.sh, scripts/train_v6.sh): its
 # calibration dropped, 2 epochs over the shared sim scenes, the added scene folders (each repeated as asked) and the
 # Cornell crops, then the validation-only opening choice and score calibration (scripts/multigrasp_finish.sh).
-# Usage: bash scripts/multigrasp_tools.sh RUN VERSION SEED DIR:REPEAT...   (writes RUN/, models untouched)
+# Usage: bash scripts/multigrasp_tools.sh RUN VERSION SEED DIR:REPEAT...   (writes RUN/, models untouched;
+# FINISH=0 stops after training)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -20,4 +21,4 @@ mkdir -p "$run"
 "$PY" -m grasp_cli train --model multigrasp --init "$run/init.pt" --data "${data[@]}" --data-repeat "${repeat[@]}" \
     --lr 3e-4 --epochs 2 --warmup-epochs 0.1 --augment '{"scale_range": [0.6, 1.6]}' \
     --threads "${THREADS:-2}" --seed "$seed" --out "$run"
-bash scripts/multigrasp_finish.sh "$run" "$version"
+[ "${FINISH:-1}" = 0 ] || bash scripts/multigrasp_finish.sh "$run" "$version"

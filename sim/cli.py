@@ -116,6 +116,10 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--max-objects", type=int, default=6)
     g.add_argument("--antipodal", type=int, default=DEFAULT_ANTIPODAL, help="antipodal candidates per object")
     g.add_argument("--random", type=int, default=DEFAULT_RANDOM, help="random candidates per object")
+    g.add_argument("--model", type=Path, default=None,
+                   help="ONNX grasp model: its own top --model-grasps grasps of each view are executed too")
+    g.add_argument("--model-grasps", type=int, default=0, metavar="N",
+                   help="the model's top-ranked grasps per scene (with --model; default 0)")
     _add_object_scale(g)
     g.add_argument(
         "--camera-height",
@@ -207,6 +211,8 @@ def _generate(args: argparse.Namespace) -> int:
         scenes=args.scenes,
         n_antipodal=args.antipodal,
         n_random=args.random,
+        model=str(args.model) if args.model else None,
+        n_model=args.model_grasps,
         camera_height=args.camera_height,
         tool_fraction=args.tools,
         **{k: v for k in ("closed_gap", "tip_clearance") if (v := getattr(args, k)) is not None},

@@ -14,7 +14,10 @@ Per scene ``pcdNNNNNN`` (``NNNNNN`` = 100000 + i): ``r.png``, ``d.tiff``,
 :meth:`sim.scene.SceneSpec.load`) and ``trials.json`` (every candidate and its
 outcome).  ``manifest.json`` holds the settings, ``summary.json`` the totals.
 Scenes with tools (``tool_fraction > 0``) save a :class:`sim.spec.ToolSceneSpec`
-(``ToolSceneSpec.load`` reads both kinds).
+(``ToolSceneSpec.load`` reads both kinds).  With ``model`` and ``n_model``, a grasp
+net's own top ``n_model`` grasps on each view are executed too (on-policy labels:
+:func:`sim.labels.model_candidates`); the manifest records the model's path only, so
+keep the file unchanged while a run resumes.
 """
 
 from __future__ import annotations
@@ -30,8 +33,9 @@ from tqdm import tqdm
 from sim.defaults import CAMERA_HEIGHT_RANGE, DEFAULT_ANTIPODAL, DEFAULT_RANDOM, TRAIN_OBJECTS
 from sim.engines import default_workers, imap_unordered
 from sim.gripper import SIM_FINGERS, Fingers
-from sim.labels import LABEL_JAW_PX, encode_cornell, label_scene, sample_stem, write_files
+from sim.labels import LABEL_JAW_PX, encode_cornell, label_scene, model_candidates, sample_stem, write_files
 from sim.objects import check_training_objects, parse_objects
+from sim.planners import OnnxModel
 from sim.randomise import DrawOptions
 from sim.scene import IMAGE_SIZE, PHYSICS_MODES, make_scene
 from sim.tool_scenes import ToolWorld
@@ -62,6 +66,8 @@ class GenerateConfig:
     tool_classes: tuple[str, ...] = TOOL_CLASSES
     closed_gap: float = SIM_FINGERS.closed_gap  # m, the gap the fingers close to (sim.gripper.Fingers)
     tip_clearance: float = SIM_FINGERS.tip_clearance  # m, the fingertips' lowest height above the table
+    model: str | None = None  # ONNX grasp model whose own grasps are executed too (on-policy labels)
+    n_model: int = 0  # the model's top-ranked grasps executed per scene
 
     def fingers(self) -> Fingers:
         return Fingers(self.closed_gap, self.tip_clearance)
@@ -78,8 +84,12 @@ class GenerateConfig:
             )
         if self.physics not in PHYSICS_MODES:
             raise ValueError(f"physics must be one of {PHYSICS_MODES}")
-        if self.n_antipodal < 0 or self.n_random < 0 or self.n_antipodal + self.n_random == 0:
-            raise ValueError("need at least one candidate per object")
+        if min(self.n_antipodal, self.n_random, self.n_model) < 0 or self.n_antipodal + self.n_random == 0:
+            raise ValueError("need at least one candidate per object, and no negative counts")
+        if bool(self.n_model) != bool(self.model):
+            raise ValueError("model grasps need both a model and n_model >= 1")
+        if self.model and not Path(self.model).is_file():
+            raise ValueError(f"no model file {self.model}")
         self.draw_options().validate(self.randomise)
         self.fingers().validate()
         check_training_objects(parse_objects(self.objects))
@@ -110,6 +120,7 @@ class SceneFiles:
 
 
 _WORLD: ToolWorld | None = None
+_MODELS: dict[tuple[str, int], OnnxModel] = {}
 
 
 def _world() -> ToolWorld:
@@ -118,6 +129,21 @@ def _world() -> ToolWorld:
     if _WORLD is None:
         _WORLD = ToolWorld()
     return _WORLD
+
+
+def _model(path: str, top_k: int) -> OnnxModel:
+    """This process's session of ``path`` (one per worker process, one thread)."""
+    if (path, top_k) not in _MODELS:
+        _MODELS[path, top_k] = OnnxModel(path, top_k=top_k)
+    return _MODELS[path, top_k]
+
+
+def _proposer(cfg: GenerateConfig):
+    """The model's candidates for a view, or None without a model."""
+    if not cfg.model:
+        return None
+    model = _model(cfg.model, cfg.n_model)
+    return lambda obs: model_candidates(obs, model.predict(obs.rgb).rects, model.opening_scale, cfg.jaw_px)
 
 
 def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
@@ -130,7 +156,8 @@ def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
     n = int(np.random.default_rng(s_count).integers(cfg.min_objects, cfg.max_objects + 1))
     spec = make_scene(world, s_scene, refs, n, cfg.physics, cfg.randomise, cfg.image_size, cfg.draw_options())
     labelled = label_scene(
-        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, cfg.jaw_px, cfg.fingers()
+        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, cfg.jaw_px, cfg.fingers(),
+        _proposer(cfg),
     )
     stem = sample_stem(index)
     trials = [

@@ -8,7 +8,10 @@ Candidates for each visible object (image pixels, ``grasp.geometry`` convention)
   contacts) are not higher than the grasp depth read from the depth image
   (no collision on the way down);
 * **random**: centre uniform on the object's mask, angle uniform, width uniform
-  in the gripper's range.
+  in the gripper's range;
+* **model**: a grasp net's own top-ranked rectangles (on-policy: the grasps the
+  net would execute, so its failures become its -1 labels), the target being
+  the object under the centre (none: anything lifted counts).
 
 Every candidate is executed (:func:`sim.trial.execute`, the target being that
 object); successes become positives (``cpos.txt``) and failures negatives
@@ -19,6 +22,7 @@ object); successes become positives (``cpos.txt``) and failures negatives
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,11 +51,24 @@ SIM_ID_OFFSET = 100000  # sample ids pcd100000... never collide with Cornell's (
 
 @dataclass
 class Candidate:
-    """A rectangle (5,) in image pixels for scene object ``target``; ``kind`` antipodal or random."""
+    """A rectangle (5,) in image pixels for scene object ``target``; ``kind`` antipodal, random or model.
+
+    ``rect`` is what is executed.  A model's exported widths are its own times its ``opening_scale``; its
+    label (:attr:`label`) divides that back out, so a net trained on it and exported with the same scale
+    executes what was tried.
+    """
 
     rect: np.ndarray
-    target: int
+    target: int | None
     kind: str
+    opening_scale: float = 1.0
+
+    @property
+    def label(self) -> np.ndarray:
+        """The rectangle (5,) written into the Cornell-format labels."""
+        out = np.array(self.rect, dtype=np.float64)
+        out[2] /= self.opening_scale
+        return out
 
 
 @dataclass
@@ -66,12 +83,12 @@ class LabelledScene:
     @property
     def positives(self) -> np.ndarray:
         """Successful rectangles (N, 5)."""
-        return _stack([c.rect for c, r in zip(self.candidates, self.results, strict=True) if r.success])
+        return _stack([c.label for c, r in zip(self.candidates, self.results, strict=True) if r.success])
 
     @property
     def negatives(self) -> np.ndarray:
         """Failed rectangles (M, 5)."""
-        return _stack([c.rect for c, r in zip(self.candidates, self.results, strict=True) if not r.success])
+        return _stack([c.label for c, r in zip(self.candidates, self.results, strict=True) if not r.success])
 
 
 def _stack(rects: list[np.ndarray]) -> np.ndarray:
@@ -158,6 +175,23 @@ def antipodal_candidates(
     return out
 
 
+def model_candidates(
+    obs: Observation, rects: np.ndarray, opening_scale: float = 1.0, jaw_px: float = LABEL_JAW_PX
+) -> list[Candidate]:
+    """A model's ranked rectangles (N, 5) in frame pixels as candidates, their jaw size set to ``jaw_px``.
+
+    The target is the object under each centre, or ``None`` (any lifted object counts) over the table.
+    """
+    h, w = obs.mask.shape
+    out = []
+    for rect in np.asarray(rects, dtype=np.float64).reshape(-1, 5):
+        x, y = (int(np.clip(np.floor(v), 0, n - 1)) for v, n in ((rect[0], w), (rect[1], h)))
+        index = int(obs.mask[y, x]) - 1
+        out.append(Candidate(np.array([*rect[:3], jaw_px, rect[4]]), index if index >= 0 else None, "model",
+                             opening_scale))
+    return out
+
+
 def _jitter(normal: np.ndarray, rng: np.random.Generator, max_angle: float = np.deg2rad(8)) -> np.ndarray:
     a = rng.uniform(-max_angle, max_angle)
     c, s = np.cos(a), np.sin(a)
@@ -211,11 +245,14 @@ def label_scene(
     n_random: int = DEFAULT_RANDOM,
     jaw_px: float = LABEL_JAW_PX,
     fingers: Fingers = SIM_FINGERS,
+    propose: Callable[[Observation], list[Candidate]] | None = None,
 ) -> LabelledScene:
     """Render ``spec``, propose candidates for every visible object and execute each one with ``fingers``.
 
-    The candidates do not depend on ``fingers``: the same scene labelled with two grippers has the same
-    rectangles, and only their outcomes differ.
+    ``propose`` adds candidates of its own for the whole view (a model's, :func:`model_candidates`) after the
+    per-object ones, so it leaves those and their random draws unchanged.  The candidates do not depend on
+    ``fingers``: the same scene labelled with two grippers has the same rectangles, and only their outcomes
+    differ.
     """
     world.build(spec)
     obs = world.render()
@@ -223,6 +260,8 @@ def label_scene(
     for index in sorted(obs.visible_objects(MIN_OBJECT_PIXELS)):
         candidates += antipodal_candidates(obs, index, n_antipodal, rng, jaw_px)
         candidates += random_candidates(obs, index, n_random, rng, jaw_px)
+    if propose is not None:
+        candidates += propose(obs)
     layout = scene_layout(world, spec) if len(spec.objects) > 1 else None
     results = [execute(world, spec, obs.plan(c.rect, fingers), c.target, layout) for c in candidates]
     return LabelledScene(spec, obs, candidates, results)

@@ -55,6 +55,8 @@ class OnnxModel:
         shape = self.session.get_inputs()[0].shape
         self.input_size = int(meta.get("input_size") or shape[-1])
         self.object_scale = float(meta.get("object_scale") or DEFAULT_OBJECT_SCALE)
+        # the factor the exported widths already carry (MultiGraspConfig.opening_scale)
+        self.opening_scale = float(json.loads(meta.get("config") or "{}").get("opening_scale", 1.0))
         self.metadata = dict(meta)
         self.top_k, self.min_score = top_k, min_score
         self.path = Path(path)

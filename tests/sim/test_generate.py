@@ -1,5 +1,6 @@
 """sim.generate via the CLI: a tiny multiprocess run, resume, settings check, reserved objects refused,
-workers not capped, the generator options (clutter of 8, tools, object scale, camera height)."""
+workers not capped, the generator options (clutter of 8, tools, object scale, camera height, a model's own
+grasps)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 
 from grasp.data import CornellDataset
 from sim.cli import main
+from sim.planners import OnnxModel
 from sim.spec import ToolSceneSpec, is_tool
 
 SHARED_SCENES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "sim-scenes"
@@ -167,6 +169,31 @@ def test_the_cells_fingers_relabel_the_same_candidates(dataset, tmp_path):
     assert main(["generate", "--out", str(out), "--workers", "1", *TINY]) == 2  # other fingers: refused
 
 
+def test_a_model_labels_its_own_grasps(dataset, tmp_path, shipped_multigrasp):
+    """``--model --model-grasps``: the net's top grasps are executed after the same per-object candidates; their
+    labels carry the net's own widths (the executed ones over its opening scale)."""
+    out = tmp_path / "onpolicy"
+    assert main(["generate", "--out", str(out), "--workers", "1", *TINY, "--model", str(shipped_multigrasp),
+                 "--model-grasps", "3"]) == 0
+    scale = OnnxModel(shipped_multigrasp).opening_scale
+    assert scale > 1  # the shipped net's widths carry an opening scale, so the division is tested
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["model"] == str(shipped_multigrasp) and manifest["n_model"] == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert "model" in summary["success_rate_by_kind"]
+    for i in (0, 1):
+        stem = f"pcd{100000 + i}"
+        before = json.loads((dataset / f"{stem}trials.json").read_text())
+        trials = json.loads((out / f"{stem}trials.json").read_text())
+        assert [t for t in trials if t["kind"] != "model"] == before  # the per-object candidates are unchanged
+        model = [t for t in trials if t["kind"] == "model"]
+        assert len(model) == 3
+        labels = np.concatenate([CornellDataset(out)[i].positives, CornellDataset(out)[i].negatives])
+        for t in model:
+            own = np.array([*t["rect"][:2], t["rect"][2] / scale, t["rect"][3]])
+            assert np.abs(labels[:, :4] - own).max(axis=1).min() < 1e-2, (t, labels)
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -178,6 +205,8 @@ def test_the_cells_fingers_relabel_the_same_candidates(dataset, tmp_path):
         (["--tools", "1.5"], "within 0-1"),
         (["--engine", "spark"], "invalid choice"),
         (["--ray-address", "auto"], "--engine ray"),
+        (["--model-grasps", "3"], "model grasps need"),
+        (["--model", "no-such.onnx", "--model-grasps", "3"], "no model file"),
     ],
 )
 def test_bad_generator_options_are_named(tmp_path, capsys, extra, message):

@@ -11,6 +11,7 @@ from sim.labels import (
     SIM_ID_OFFSET,
     antipodal_candidates,
     label_scene,
+    model_candidates,
     random_candidates,
     sample_stem,
     write_cornell,
@@ -46,6 +47,34 @@ def test_candidates_are_executed_and_split(labelled):
     }
     assert rate["antipodal"] >= rate["random"]
     assert rate["antipodal"] > 0
+
+
+def test_model_candidates_target_the_object_under_their_centre(labelled):
+    obs = labelled.observation
+    index = obs.visible_objects()[0]
+    ys, xs = np.nonzero(obs.object_mask(index))
+    by, bx = np.argwhere(obs.mask == 0)[0]
+    rects = np.array([[xs[0] + 0.5, ys[0] + 0.5, 39.0, 11.0, 0.3], [bx + 0.5, by + 0.5, 26.0, 11.0, -0.2]])
+    on, off = model_candidates(obs, rects, opening_scale=1.3, jaw_px=18.0)
+    assert (on.target, off.target) == (index, None) and on.kind == off.kind == "model"
+    np.testing.assert_allclose(on.rect, [xs[0] + 0.5, ys[0] + 0.5, 39.0, 18.0, 0.3])  # executed as proposed
+    np.testing.assert_allclose(on.label, [xs[0] + 0.5, ys[0] + 0.5, 30.0, 18.0, 0.3])  # labelled at the net's width
+
+
+def test_label_scene_executes_proposed_candidates_last(world, labelled):
+    """A proposer's candidates come after the per-object ones, which keep their random draws."""
+    proposed = []
+
+    def propose(obs):
+        proposed.append(model_candidates(obs, labelled.candidates[0].rect[None], opening_scale=2.0))
+        return proposed[-1]
+
+    again = label_scene(world, labelled.spec, np.random.default_rng(0), N_ANTIPODAL, N_RANDOM, propose=propose)
+    n = len(labelled.candidates)
+    assert [c.rect.tolist() for c in again.candidates[:n]] == [c.rect.tolist() for c in labelled.candidates]
+    assert again.candidates[n:] == proposed[0] and len(again.results) == n + 1
+    labels = again.positives if again.results[-1].success else again.negatives
+    assert np.isclose(labels[:, 2], labelled.candidates[0].rect[2] / 2).any()
 
 
 def test_candidates_lie_on_their_object(labelled):
