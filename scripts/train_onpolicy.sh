@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Multi-grasp v8 and v9 (docs/SIM.md, "On-policy labels"): rounds of on-policy physics labels.  Each round the
+# previous net (averaged over the eight symmetries, as served) proposes its own top 8 grasps on 1,000 new scenes of
+# training objects 0-799; each grasp is executed and its outcome becomes a +1 / -1 label (sim generate --model), so
+# the grasps the net would pick and that fail become its negatives.  Then 2 epochs from the previous net's weights
+# over the round's scenes (twice), the earlier rounds' (once), the shared 3,000 scenes and the Cornell crops
+# (scripts/multigrasp_tools.sh); v4's opening scale 1.3 (the labels store the net's own widths); the export averaged
+# over the eight symmetries and its score calibrated on validation trials (objects 800-899, seed 101).
+#   round 8: v7 proposes (models/checkpoints/multigrasp-v7.pt), v4's weights fine-tuned, data seed 6
+#   round 9: v8 proposes (runs/v8, round 8 first), v8's weights fine-tuned, data seed 7
+# Stages: generate (about 13 min on 2 cores), train (20 min), finish (5 min), choose (validation objects 800-899,
+# seeds 100-102, against the proposer; 6 min), heldout (objects 900-999, seeds 1-4, against the proposer and the
+# mask heuristic).
+# Usage: bash scripts/train_onpolicy.sh VERSION [STAGE...]   (default: all stages; from any directory; writes
+# runs/vVERSION and runs/sim-onpolicy-vVERSION, models untouched)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-.venv/bin/python}
+version=${1:?usage: train_onpolicy.sh VERSION [STAGE...]}
+shift
+stages=("$@"); [ ${#stages[@]} -gt 0 ] || stages=(generate train finish choose heldout)
+run=runs/v$version data=runs/sim-onpolicy-v$version
+case $version in
+8) prev=7 proposer_checkpoint=models/checkpoints/multigrasp-v7.pt init=models/checkpoints/multigrasp.pt seed=6
+   folders=("$data:2") ;;
+9) prev=8 proposer_checkpoint=runs/v8/calibrated.pt init=runs/v8/best.pt seed=7
+   folders=(runs/sim-onpolicy-v8:1 "$data:2") ;;
+*) echo "no on-policy round $version (8 or 9)" >&2; exit 2 ;;
+esac
+proposer=$run/proposer-v$prev.onnx
+mkdir -p "$run"
+export_() { "$PY" -m grasp_cli export "$1" --out "$2" --version "$3" --data ../shared/data/cornell-crops --symmetries all > /dev/null; }
+evaluate() {  # NAME MODEL OBJECTS SEED BASELINES OUT SINGLE CLUTTER (skipped when OUT has its results)
+  [ -f "$6/results.json" ] || OMP_NUM_THREADS=1 "$PY" -m sim evaluate --model "$2" --name "$1" --objects "$3" \
+      --seed "$4" --baselines "$5" --single "$7" --clutter "$8" --physics randomised --quiet --out "$6" > /dev/null
+}
+for stage in "${stages[@]}"; do case $stage in
+generate)
+  export_ "$proposer_checkpoint" "$proposer" "$prev"
+  OMP_NUM_THREADS=1 "$PY" -m sim generate --out "$data" --scenes 1000 --min-objects 1 --max-objects 5 \
+      --objects 0-799 --seed "$seed" --antipodal 1 --random 0 --model "$proposer" --model-grasps 8 ;;
+train)
+  FINISH=0 INIT=$init bash scripts/multigrasp_tools.sh "$run" "$version" 0 "${folders[@]}" ;;
+finish)
+  "$PY" -m grasp_cli calibrate --checkpoint "$run/best.pt" --opening-scale 1.3 --out "$run/opened.pt"
+  export_ "$run/opened.pt" "$run/opened-avg.onnx" "$version"
+  "$PY" -m sim calibrate --model "$run/opened-avg.onnx" --objects 800-899 --seed 101 --single 100 --clutter 20 \
+      --ranks 5 --out "$run/calibration-val" --quiet > /dev/null
+  "$PY" -m grasp_cli calibrate --checkpoint "$run/opened.pt" --trials "$run/calibration-val/trials.json" \
+      --out "$run/calibrated.pt"
+  export_ "$run/calibrated.pt" "$run/multigrasp-avg.onnx" "$version" ;;
+choose)
+  for s in 100 101 102; do
+    evaluate "v$version" "$run/multigrasp-avg.onnx" 800-899 "$s" none "$run/val-v$version-s$s" 120 30 &
+    evaluate "v$prev" "$proposer" 800-899 "$s" none "$run/val-v$prev-s$s" 120 30
+    wait
+  done
+  "$PY" scripts/sim_table.py --choose "$run"/val-v*-s10[0-2] --out "$run/choice.json" ;;
+heldout)
+  for s in 1 2 3 4; do
+    evaluate "v$version" "$run/multigrasp-avg.onnx" 900-999 "$s" none "$run/heldout-v$version-s$s" 30 5 &
+    evaluate "v$prev" "$proposer" 900-999 "$s" heuristic "$run/heldout-v$prev-s$s" 30 5
+    wait
+  done
+  "$PY" scripts/sim_table.py "$run"/heldout-v*-s[1-4] --out "$run/heldout.json" ;;
+*) echo "unknown stage $stage (generate train finish choose heldout)" >&2; exit 2 ;;
+esac; done
