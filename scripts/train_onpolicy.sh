@@ -9,8 +9,9 @@
 #   round 8: v7 proposes (models/checkpoints/multigrasp-v7.pt), v4's weights fine-tuned, data seed 6
 #   round 9: v8 proposes (runs/v8, round 8 first), v8's weights fine-tuned, data seed 7
 # Stages: generate (about 13 min on 2 cores), train (20 min), finish (5 min), choose (validation objects 800-899,
-# seeds 100-102, against the proposer; 6 min), heldout (objects 900-999, seeds 1-4, against the proposer and the
-# mask heuristic).
+# seeds 100-102, against the proposer; 6 min), heldout (objects 900-999, seeds 1-4 x (30 single + 5 clutter
+# scenes), against the proposer and the mask heuristic), clutter (the same objects and seeds, 20 clutter scenes a
+# seed).
 # Usage: bash scripts/train_onpolicy.sh VERSION [STAGE...]   (default: all stages; from any directory; writes
 # runs/vVERSION and runs/sim-onpolicy-vVERSION, models untouched)
 set -euo pipefail
@@ -33,6 +34,13 @@ export_() { "$PY" -m grasp_cli export "$1" --out "$2" --version "$3" --data ../s
 evaluate() {  # NAME MODEL OBJECTS SEED BASELINES OUT SINGLE CLUTTER (skipped when OUT has its results)
   [ -f "$6/results.json" ] || OMP_NUM_THREADS=1 "$PY" -m sim evaluate --model "$2" --name "$1" --objects "$3" \
       --seed "$4" --baselines "$5" --single "$7" --clutter "$8" --physics randomised --quiet --out "$6" > /dev/null
+}
+side_by_side() {  # PREFIX NEW_BASELINES PREV_BASELINES SINGLE CLUTTER: held out 900-999, seeds 1-4, two lanes
+  for s in 1 2 3 4; do
+    evaluate "v$version" "$run/multigrasp-avg.onnx" 900-999 "$s" "$2" "$run/$1-v$version-s$s" "$4" "$5" &
+    evaluate "v$prev" "$proposer" 900-999 "$s" "$3" "$run/$1-v$prev-s$s" "$4" "$5"
+    wait
+  done
 }
 for stage in "${stages[@]}"; do case $stage in
 generate)
@@ -57,11 +65,10 @@ choose)
   done
   "$PY" scripts/sim_table.py --choose "$run"/val-v*-s10[0-2] --out "$run/choice.json" ;;
 heldout)
-  for s in 1 2 3 4; do
-    evaluate "v$version" "$run/multigrasp-avg.onnx" 900-999 "$s" none "$run/heldout-v$version-s$s" 30 5 &
-    evaluate "v$prev" "$proposer" 900-999 "$s" heuristic "$run/heldout-v$prev-s$s" 30 5
-    wait
-  done
+  side_by_side heldout none heuristic 30 5
   "$PY" scripts/sim_table.py "$run"/heldout-v*-s[1-4] --out "$run/heldout.json" ;;
-*) echo "unknown stage $stage (generate train finish choose heldout)" >&2; exit 2 ;;
+clutter)
+  side_by_side clutter20 heuristic none 0 20
+  "$PY" scripts/sim_table.py "$run"/clutter20-v*-s[1-4] --out "$run/clutter20.json" ;;
+*) echo "unknown stage $stage (generate train finish choose heldout clutter)" >&2; exit 2 ;;
 esac; done
