@@ -12,7 +12,9 @@ writes them, so Ray workers need no shared file system.  Only
 Per scene ``pcdNNNNNN`` (``NNNNNN`` = 100000 + i): ``r.png``, ``d.tiff``,
 ``cpos.txt``, ``cneg.txt``, ``scene.json`` (the scene spec: reload it with
 :meth:`sim.scene.SceneSpec.load`) and ``trials.json`` (every candidate and its
-outcome).  ``manifest.json`` holds the settings, ``summary.json`` the totals.
+outcome).  A scene whose objects never come to rest in view (:class:`sim.scene.EmptySceneError`)
+gets only ``skipped.json``, its reason: it counts as done, and the summary lists it.
+``manifest.json`` holds the settings, ``summary.json`` the totals.
 Scenes with tools (``tool_fraction > 0``) save a :class:`sim.spec.ToolSceneSpec`
 (``ToolSceneSpec.load`` reads both kinds).  With ``model`` and ``n_model``, a grasp
 net's own top ``n_model`` grasps on each view are executed too (on-policy labels:
@@ -37,12 +39,13 @@ from sim.labels import LABEL_JAW_PX, encode_cornell, label_scene, model_candidat
 from sim.objects import check_training_objects, parse_objects
 from sim.planners import OnnxModel
 from sim.randomise import DrawOptions
-from sim.scene import IMAGE_SIZE, PHYSICS_MODES, make_scene
+from sim.scene import IMAGE_SIZE, PHYSICS_MODES, EmptySceneError, make_scene
 from sim.tool_scenes import ToolWorld
 from sim.tools import TOOL_CLASSES
 
 MANIFEST = "manifest.json"
 SUMMARY = "summary.json"
+SKIPPED = "skipped.json"
 
 
 @dataclass(frozen=True)
@@ -154,12 +157,18 @@ def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
     refs = parse_objects(cfg.objects)
     s_scene, s_count, s_label = scene_seeds(cfg.seed, index)
     n = int(np.random.default_rng(s_count).integers(cfg.min_objects, cfg.max_objects + 1))
-    spec = make_scene(world, s_scene, refs, n, cfg.physics, cfg.randomise, cfg.image_size, cfg.draw_options())
+    stem = sample_stem(index)
+    stats = {"index": index, "objects": 0, "trials": 0, "positives": 0, "skipped": False}
+    try:
+        spec = make_scene(world, s_scene, refs, n, cfg.physics, cfg.randomise, cfg.image_size, cfg.draw_options())
+    except EmptySceneError as e:
+        cost = {"seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
+        return SceneFiles(index, {f"{stem}{SKIPPED}": json.dumps({"reason": str(e)}).encode()},
+                          stats | cost | {"skipped": True})
     labelled = label_scene(
         world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, cfg.jaw_px, cfg.fingers(),
         _proposer(cfg),
     )
-    stem = sample_stem(index)
     trials = [
         {"kind": c.kind, "target": c.target, "rect": [float(v) for v in c.rect], **r.to_dict()}
         for c, r in zip(labelled.candidates, labelled.results, strict=True)
@@ -170,8 +179,7 @@ def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
         f"{stem}trials.json": json.dumps(trials).encode(),
         **encode_cornell(stem, obs.rgb, obs.depth, labelled.positives, labelled.negatives),
     }
-    stats = {
-        "index": index,
+    stats |= {
         "objects": len(spec.objects),
         "trials": len(trials),
         "positives": len(labelled.positives),
@@ -186,7 +194,8 @@ def _task(args: tuple[int, GenerateConfig]) -> SceneFiles:
 
 
 def is_done(out: Path, index: int) -> bool:
-    return (out / f"{sample_stem(index)}cpos.txt").exists()
+    stem = out / sample_stem(index)
+    return Path(f"{stem}cpos.txt").exists() or Path(f"{stem}{SKIPPED}").exists()
 
 
 def check_manifest(out: Path, cfg: GenerateConfig) -> None:
@@ -240,6 +249,7 @@ def generate(
             bar.set_postfix(
                 trials_per_s=f"{trials / (time.perf_counter() - t0):.1f}",
                 positive=f"{sum(x['positives'] for x in stats) / max(trials, 1):.2f}",
+                skipped=sum(x["skipped"] for x in stats),
             )
     wall = time.perf_counter() - t0
     summary = summarise(out, cfg)
@@ -262,6 +272,7 @@ def summarise(out: Path, cfg: GenerateConfig) -> dict:
     """Totals over every complete scene under ``out``."""
     scenes = trials = positives = objects = 0
     by_kind: dict[str, list[int]] = {}
+    skipped = [i for i in range(cfg.scenes) if (out / f"{sample_stem(i)}{SKIPPED}").exists()]
     for i in range(cfg.scenes):
         path = out / f"{sample_stem(i)}trials.json"
         if not is_done(out, i) or not path.exists():
@@ -282,5 +293,6 @@ def summarise(out: Path, cfg: GenerateConfig) -> dict:
         "positives": positives,
         "negatives": trials - positives,
         "success_rate_by_kind": {k: s / n for k, (n, s) in by_kind.items() if n},
+        "skipped_scenes": skipped,
         "config": cfg.content() | {"scenes": cfg.scenes},
     }

@@ -323,6 +323,10 @@ def apply_noise(
     return out_rgb, d
 
 
+class EmptySceneError(RuntimeError):
+    """No object of a drawn scene came to rest in view, however often it was drawn again."""
+
+
 def make_scene(
     world: World,
     seed: int,
@@ -348,4 +352,4 @@ def make_scene(
         objs = [replace(o, index=j) for j, o in enumerate(x for x in settled.objects if x.index in keep)]
         if objs:
             return replace(settled, objects=objs)
-    raise RuntimeError(f"scene seed {seed}: no object came to rest in view after {MAX_SCENE_TRIES} draws")
+    raise EmptySceneError(f"scene seed {seed}: no object came to rest in view after {MAX_SCENE_TRIES} draws")

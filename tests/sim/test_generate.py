@@ -259,3 +259,28 @@ def _assert_same_values(a, b, where: str = "") -> None:
             _assert_same_values(x, y, f"{where}[{i}]")
     else:
         assert a == b, where
+
+
+def test_a_scene_that_cannot_be_drawn_is_skipped_not_fatal(tmp_path, monkeypatch):
+    """Scene 1's draws all fail: the run goes on, scene 1 keeps its reason, and a resume does not retry it."""
+    import sim.generate as gen
+    from sim.scene import EmptySceneError
+
+    cfg = gen.GenerateConfig(scenes=3, min_objects=1, max_objects=1, n_antipodal=1, n_random=0, seed=3)
+    bad_seed = gen.scene_seeds(cfg.seed, 1)[0]
+    real = gen.make_scene
+
+    def flaky(world, seed, *args, **kwargs):
+        if seed == bad_seed:
+            raise EmptySceneError(f"scene seed {seed}: no object came to rest in view after 5 draws")
+        return real(world, seed, *args, **kwargs)
+
+    monkeypatch.setattr(gen, "make_scene", flaky)
+    summary = gen.generate(cfg, tmp_path, workers=1, progress=False)  # one worker: in this process
+    assert summary["scenes"] == 2 and summary["skipped_scenes"] == [1]
+    assert str(bad_seed) in json.loads((tmp_path / "pcd100001skipped.json").read_text())["reason"]
+    assert not (tmp_path / "pcd100001r.png").exists()
+    assert len(CornellDataset(tmp_path)) == 2
+    monkeypatch.setattr(gen, "make_scene", real)
+    again = gen.generate(cfg, tmp_path, workers=1, progress=False)
+    assert "this_run" not in again and again["skipped_scenes"] == [1]
