@@ -269,7 +269,7 @@ def generate(
 
 
 def summarise(out: Path, cfg: GenerateConfig) -> dict:
-    """Totals over every complete scene under ``out``."""
+    """Totals over every complete scene under ``out``, and the indices of the skipped ones."""
     scenes = trials = positives = objects = 0
     by_kind: dict[str, list[int]] = {}
     skipped = [i for i in range(cfg.scenes) if (out / f"{sample_stem(i)}{SKIPPED}").exists()]
