@@ -2,7 +2,7 @@
 scores that choose its confidence threshold.
 
 Tool scenes (``sim.tool_scenes``, split ``heldout``, indices ``start .. start + scenes - 1``) are rebuilt on the
-cell's table exactly as ``robot pick --sim --object`` does (:func:`robot.simulated.tools.place_tool_scene`),
+cell's table exactly as ``robot pick --sim --object`` does (:func:`sim.cell.tools.place_tool_scene`),
 rendered by the calibrated camera (640x480), and the detector runs on each frame as the service frames it:
 ``letterbox`` (the whole frame fitted into the input) and ``physical`` (the frame at the calibration's
 metres per pixel carried to the detector's training scale, :meth:`grasp.objdet_post.DetectorInfo.frame_scale`).
@@ -35,9 +35,9 @@ from grasp.evaluation.detection import class_ap, no_false_found_threshold, per_c
 from grasp.framing import DEFAULT_SCALE, scale_for
 from grasp.objdet_post import NMS_CLASS, NMS_MODES, OnnxObjectDetector
 from robot.calibration import load_calibration
-from robot.simulated.tool_frames import tool_boxes
-from robot.simulated.tools import place_tool_scene
-from robot.simulated.world import SimWorld, stdout_to_stderr
+from sim.cell.tool_frames import tool_boxes
+from sim.cell.tools import place_tool_scene
+from sim.cell.world import SimWorld, stdout_to_stderr
 from sim.defaults import VALIDATION_TOOL_SCENE_START
 from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 

@@ -35,6 +35,7 @@ __all__ = [
     "load_calibration",
 ]
 
+CONFIGS = Path(__file__).with_name("configs")  # the shipped calibrations (package data)
 DEFAULT_HOVER_HEIGHT_M = 0.15
 DEFAULT_LIFT_HEIGHT_M = 0.15
 DEFAULT_MAX_AGE_S = 1.0

@@ -1,6 +1,7 @@
 """``robot``: the robot client's command line.
 
-* ``robot pick``   -- one frame -> one pick (``--sim``: the whole loop in PyBullet, many trials);
+* ``robot pick``   -- one frame -> one pick (``--sim``: the whole loop in PyBullet, many trials, in the simulated
+  cell :mod:`sim.cell`, imported only then: PyBullet is the ``sim`` extra's, never the robot client's);
 * ``robot run``    -- continuous: a ``DetectStream`` per camera, pick whenever a fresh grasp qualifies;
 * ``robot check-calibration`` -- project the surveyed points and report the errors.
 
@@ -12,12 +13,14 @@ frame); 4 robot unavailable; 5 refused (no grasp qualifies, safety) -- nothing m
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 from pydantic import ValidationError
@@ -35,8 +38,6 @@ from robot.selection import SelectionRule, object_request_rule
 from robot.settings import RobotSettings
 from robot.sources import CapturedFrame, FrameSource, RosTopicSource, open_source
 from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable
-from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
-from sim.objects import ID_POOLS
 
 __all__ = ["main", "build_parser", "with_frame_scale"]
 
@@ -44,9 +45,18 @@ LOG = logging.getLogger("robot")
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_SERVICE, EXIT_ROBOT, EXIT_REFUSED = 0, 1, 2, 3, 4, 5
 DEFAULT_TOLERANCE_PX = 3.0
 RUN_POLL_S = 0.05
+SIM_EXTRA = "--sim needs the sim extra: pip install '.[sim]'"
+SIM_ONLY_MODULES = ("pybullet", "example_robot_data")  # what the simulated cell has and the robot extra lacks
+
+
+class FlagError(Exception):
+    """A flag that cannot be followed: it needs an extra that is not installed, or its value is unknown."""
+
+
 # What main reports for each failure (first match): exception types, exit code, log level, message
 FAILURES: tuple[tuple[type[Exception] | tuple[type[Exception], ...], int, int, str], ...] = (
     (CalibrationError, EXIT_CONFIG, logging.ERROR, "%s"),
+    (FlagError, EXIT_CONFIG, logging.ERROR, "%s"),
     (InsecureSettings, EXIT_CONFIG, logging.ERROR, "security settings: %s; nothing moved"),
     (ServiceUnavailable, EXIT_SERVICE, logging.ERROR, "grasp service unavailable: %s; nothing moved"),
     (RobotUnavailable, EXIT_ROBOT, logging.ERROR, "robot unavailable: %s; nothing moved"),
@@ -111,9 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     pick.add_argument("--sim", action="store_true", help="simulated Baxter in PyBullet, N trials")
     pick.add_argument("--trials", type=int, default=20)
     pick.add_argument("--seed", type=int, default=0)
-    pick.add_argument("--objects", choices=[*ID_POOLS, "cubes"], default="held-out",
-                      help="--sim: held-out random_urdfs 900-999 (reported figures), validation 800-899 "
-                      "(for choosing settings), or a cube")
+    pick.add_argument("--objects", metavar="POOL",
+                      help="--sim: held-out random_urdfs 900-999 (the default; reported figures), validation "
+                      "800-899 (for choosing settings), or cubes")
     pick.add_argument("--plan-only", action="store_true", help="stop after IK: no motion")
     pick.add_argument(
         "--attempts", type=int, help="picks on fresh frames while the gripper holds nothing after the lift "
@@ -140,12 +150,12 @@ def build_parser() -> argparse.ArgumentParser:
     pick.add_argument(
         "--absent",
         type=float,
-        default=ABSENT_TOOL_FRACTION,
-        help="--sim with --object/--say: fraction of trials on a scene without the tool",
+        help="--sim with --object/--say: fraction of trials on a scene without the tool (default: "
+        "sim.defaults.ABSENT_TOOL_FRACTION)",
     )
     pick.add_argument(
-        "--scene-start", type=int, default=HELDOUT_TOOL_SCENE_START,
-        help="--sim with --object/--say: first held-out tool scene",
+        "--scene-start", type=int,
+        help="--sim with --object/--say: first held-out tool scene (default: sim.defaults.HELDOUT_TOOL_SCENE_START)",
     )
     pick.add_argument("--report", metavar="JSON", help="--sim: also write the JSON summary to this file")
     pick.add_argument(
@@ -231,34 +241,46 @@ def _requested_object(args: argparse.Namespace) -> str | None:
     return args.object or None
 
 
-def _sim_picks(
-    args: argparse.Namespace,
-    s: RobotSettings,
-    calib: Calibration,
-    client: GraspClient,
-    rule: SelectionRule,
-    wanted: str | None,
-) -> dict:
-    """The ``--sim`` trials: single held-out objects, or (``wanted``) fetching a tool from tool scenes."""
-    if not wanted:
-        from robot.simulated.picks import SimRunConfig, run_sim_picks
-
-        run = SimRunConfig(trials=args.trials, seed=args.seed, use_depth=s.use_depth, objects=args.objects)
-        return run_sim_picks(calib, client.detect, run, rule)
-    from robot.simulated.tools import ToolRunConfig, UnknownSimTool, run_tool_picks
-
-    cfg = ToolRunConfig(
-        trials=args.trials,
-        seed=args.seed,
-        use_depth=s.use_depth,
-        wanted=wanted,
-        start=args.scene_start,
-        absent=args.absent,
-    )
+def _cell(module: str) -> ModuleType:
+    """``sim.cell.<module>``, the simulated cell's, imported only now (:class:`FlagError` without PyBullet)."""
     try:
-        return run_tool_picks(calib, client.detect, cfg, rule, warn=_warn)
-    except UnknownSimTool as e:
-        raise Refused(str(e)) from None
+        return importlib.import_module(f"sim.cell.{module}")
+    except ModuleNotFoundError as e:
+        if e.name and e.name.split(".")[0] in SIM_ONLY_MODULES:
+            raise FlagError(f"{SIM_EXTRA} (no module {e.name!r})") from None
+        raise
+
+
+def _given(**flags: object) -> dict:
+    """The flags that were given (the rest keep the run config's defaults)."""
+    return {k: v for k, v in flags.items() if v is not None}
+
+
+SimRun = Callable[[Calibration, Callable[[CapturedFrame], GraspCandidates], SelectionRule], dict]
+
+
+def _sim_run(args: argparse.Namespace, s: RobotSettings, wanted: str | None) -> SimRun:
+    """The ``--sim`` trials, configured before the service is asked: single held-out objects, or (``wanted``)
+    fetching a tool from tool scenes.  ``run(calib, detect, rule)`` returns the JSON summary."""
+    if not wanted:
+        picks = _cell("picks")
+        try:
+            cfg = picks.SimRunConfig(trials=args.trials, seed=args.seed, use_depth=s.use_depth,
+                                     **_given(objects=args.objects))
+        except ValueError as e:
+            raise FlagError(f"--objects: {e}") from None
+        return lambda calib, detect, rule: picks.run_sim_picks(calib, detect, cfg, rule)
+    tools = _cell("tools")
+    cfg = tools.ToolRunConfig(trials=args.trials, seed=args.seed, use_depth=s.use_depth, wanted=wanted,
+                              **_given(start=args.scene_start, absent=args.absent))
+
+    def run(calib: Calibration, detect: Callable[[CapturedFrame], GraspCandidates], rule: SelectionRule) -> dict:
+        try:
+            return tools.run_tool_picks(calib, detect, cfg, rule, warn=_warn)
+        except tools.UnknownSimTool as e:
+            raise Refused(str(e)) from None
+
+    return run
 
 
 def _warn(text: str) -> None:
@@ -297,7 +319,7 @@ def _with_pick_flags(calib: Calibration, args: argparse.Namespace) -> Calibratio
 
 def _with_fingers(calib: Calibration, args: argparse.Namespace) -> Calibration:
     """The calibration with the what-if fingers: ``--finger-gap`` moves its gripper range to start there (the
-    travel kept; the simulated cell mounts its fingers to match, :class:`robot.simulated.world.SimWorld`),
+    travel kept; the simulated cell mounts its fingers to match, :class:`sim.cell.world.SimWorld`),
     ``--tip-clearance`` sets ``gripper.table_clearance``.  A real gripper's fingers are what they are, so both
     are refused without ``--sim``."""
     g = calib.gripper
@@ -320,10 +342,11 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     if wanted:  # the service returns only grasps on it, ordered by its rule: see robot.selection
         rule = object_request_rule(rule, wanted)
         LOG.info("asking the service for grasps on the %s", wanted)
+    sim_run = _sim_run(args, s, wanted) if args.sim else None
     with GraspClient(s.stream_settings(label)) as client:
         client.wait_ready()
-        if args.sim:
-            summary = _sim_picks(args, s, calib, client, rule, wanted)
+        if sim_run:
+            summary = sim_run(calib, client.detect, rule)
             text = json.dumps(summary)
             if args.report:
                 Path(args.report).parent.mkdir(parents=True, exist_ok=True)
@@ -436,9 +459,7 @@ def cmd_check(args: argparse.Namespace, s: RobotSettings) -> int:
     base = np.array([cp.base for cp in calib.check_points])
     predicted = project(calib.camera, t, base)
     if args.sim:
-        from robot.simulated.markers import marker_pixels
-
-        measured = marker_pixels(calib)
+        measured = _cell("markers").marker_pixels(calib)
     else:
         measured = np.array([cp.pixel if cp.pixel is not None else (np.nan, np.nan) for cp in calib.check_points])
     points, px_err, m_err = [], [], []

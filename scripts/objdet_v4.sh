@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # objdet v4 (docs/OBJECTS.md, "objdet v4: retrained at the cell's scale"): the detector trained from scratch on the
 # top-down tool scenes and on the same kind of scenes rebuilt on the robot cell's table, rendered by its camera and
-# framed as the service frames the detector's input (robot.simulated.tool_frames), then v3's per-class
+# framed as the service frames the detector's input (sim.cell.tool_frames), then v3's per-class
 # no-false-found thresholds chosen on the validation tool scenes (50000-50599), and the held-out cell-frame figures.
 # The checkpoint is kept in models/checkpoints/objdet-v4.pt (state dict + configs + history): v5 fine-tunes it.
 # Usage: scripts/objdet_v4.sh [TIME_LIMIT_S=3600] [THREADS=2]   (about 35 min of data on 2 cores, then training)
@@ -16,10 +16,10 @@ mkdir -p "$RUN"
 #    disjoint from the validation 50000+ and the figures' 100000+), two processes side by side; resumable
 nice -n 5 "$PY" -m sim.tool_scenes "$RUN/top" --split train --scenes 1200 > "$RUN/gen-top-train.log" 2>&1 &&
   nice -n 5 "$PY" -m sim.tool_scenes "$RUN/top" --split heldout --scenes 200 > "$RUN/gen-top-heldout.log" 2>&1 &&
-  nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split train --scenes 2000 --start 2000 \
+  nice -n 5 "$PY" -m sim.cell.tool_frames "$RUN/cell" --split train --scenes 2000 --start 2000 \
       > "$RUN/gen-cell-b.log" 2>&1 &
-nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split train --scenes 2000 > "$RUN/gen-cell-a.log" 2>&1
-nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split heldout --scenes 200 > "$RUN/gen-cell-h.log" 2>&1
+nice -n 5 "$PY" -m sim.cell.tool_frames "$RUN/cell" --split train --scenes 2000 > "$RUN/gen-cell-a.log" 2>&1
+nice -n 5 "$PY" -m sim.cell.tool_frames "$RUN/cell" --split heldout --scenes 200 > "$RUN/gen-cell-h.log" 2>&1
 wait
 # 2. train from scratch, seed 0; the cosine schedule follows the wall-clock budget
 "$PY" -m grasp.training.objdet --data "$RUN/top,$RUN/cell" --out "$RUN/train" --epochs 40 --time-limit-s "$LIMIT" \

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # objdet v5 (docs/OBJECTS.md, "objdet v5: tools cut by the frame's edge"): v4 fine-tuned on cell frames whose
-# scene is shifted toward the frame's edge, keeping the tools it cuts (robot.simulated.tool_frames --edge-shift-m),
+# scene is shifted toward the frame's edge, keeping the tools it cuts (sim.cell.tool_frames --edge-shift-m),
 # with fresh unshifted cell frames and top-down scenes beside them so that it keeps what v4 learned; then v4's
 # per-class no-false-found thresholds chosen on the same validation tool scenes (50000-50599), and the held-out
 # cell-frame figures. Starts from models/checkpoints/objdet-v4.pt (v4); v5's checkpoint is models/checkpoints/objdet.pt (v6 shares it).
@@ -15,12 +15,12 @@ SHIFT=0.12  # m per axis: about the half-width of the camera's view of the table
 mkdir -p "$RUN"
 # 1. data, two processes side by side; resumable. Train seeds 4000-5599 shifted (v4 trained on 0-3999 unshifted),
 #    0-799 unshifted, 400 top-down; held-out (the mAP sets) 0-149 shifted, 0-199 unshifted and top-down
-{ nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cut" --split train --scenes 1600 --start 4000 \
+{ nice -n 5 "$PY" -m sim.cell.tool_frames "$RUN/cut" --split train --scenes 1600 --start 4000 \
       --edge-shift-m "$SHIFT" > "$RUN/gen-cut-train.log" 2>&1 &&
-  nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cut" --split heldout --scenes 150 --edge-shift-m "$SHIFT" \
+  nice -n 5 "$PY" -m sim.cell.tool_frames "$RUN/cut" --split heldout --scenes 150 --edge-shift-m "$SHIFT" \
       > "$RUN/gen-cut-heldout.log" 2>&1; } &
-nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split train --scenes 800 > "$RUN/gen-cell-train.log" 2>&1
-nice -n 5 "$PY" -m robot.simulated.tool_frames "$RUN/cell" --split heldout --scenes 200 > "$RUN/gen-cell-heldout.log" 2>&1
+nice -n 5 "$PY" -m sim.cell.tool_frames "$RUN/cell" --split train --scenes 800 > "$RUN/gen-cell-train.log" 2>&1
+nice -n 5 "$PY" -m sim.cell.tool_frames "$RUN/cell" --split heldout --scenes 200 > "$RUN/gen-cell-heldout.log" 2>&1
 nice -n 5 "$PY" -m sim.tool_scenes "$RUN/top" --split train --scenes 400 > "$RUN/gen-top-train.log" 2>&1
 nice -n 5 "$PY" -m sim.tool_scenes "$RUN/top" --split heldout --scenes 200 > "$RUN/gen-top-heldout.log" 2>&1
 wait

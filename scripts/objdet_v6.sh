@@ -22,15 +22,15 @@ if [ -n "${FINETUNE:-}" ]; then
   mkdir -p "$RUN"
   # 1. data, two processes side by side; resumable (a frame on disk is skipped). v5's sets plus train seeds
   #    5600-6799 shifted and 6800-7999 unshifted; the held-out (mAP) sets are v5's
-  { nice -n 5 "$PY" -m robot.simulated.tool_frames "$DATA/cut" --split train --scenes 2800 --start 4000 \
+  { nice -n 5 "$PY" -m sim.cell.tool_frames "$DATA/cut" --split train --scenes 2800 --start 4000 \
         --edge-shift-m "$SHIFT" > "$RUN/gen-cut-train.log" 2>&1 &&
-    nice -n 5 "$PY" -m robot.simulated.tool_frames "$DATA/cut" --split heldout --scenes 150 --edge-shift-m "$SHIFT" \
+    nice -n 5 "$PY" -m sim.cell.tool_frames "$DATA/cut" --split heldout --scenes 150 --edge-shift-m "$SHIFT" \
         > "$RUN/gen-cut-heldout.log" 2>&1 &&
     nice -n 5 "$PY" -m sim.tool_scenes "$DATA/top" --split train --scenes 400 > "$RUN/gen-top-train.log" 2>&1; } &
-  nice -n 5 "$PY" -m robot.simulated.tool_frames "$DATA/cell" --split train --scenes 800 > "$RUN/gen-cell-train.log" 2>&1
-  nice -n 5 "$PY" -m robot.simulated.tool_frames "$DATA/cell" --split train --scenes 1200 --start 6800 \
+  nice -n 5 "$PY" -m sim.cell.tool_frames "$DATA/cell" --split train --scenes 800 > "$RUN/gen-cell-train.log" 2>&1
+  nice -n 5 "$PY" -m sim.cell.tool_frames "$DATA/cell" --split train --scenes 1200 --start 6800 \
       > "$RUN/gen-cell-train-2.log" 2>&1
-  nice -n 5 "$PY" -m robot.simulated.tool_frames "$DATA/cell" --split heldout --scenes 200 \
+  nice -n 5 "$PY" -m sim.cell.tool_frames "$DATA/cell" --split heldout --scenes 200 \
       > "$RUN/gen-cell-heldout.log" 2>&1
   nice -n 5 "$PY" -m sim.tool_scenes "$DATA/top" --split heldout --scenes 200 > "$RUN/gen-top-heldout.log" 2>&1
   wait

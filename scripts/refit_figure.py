@@ -23,9 +23,9 @@ from robot.cli import with_frame_scale
 from robot.pipeline import FITTED, TURNED, attempt_pick
 from robot.selection import SelectionRule, rank_grasps
 from robot.settings import RobotSettings
-from robot.simulated.world import SimWorld
 from robot.sources import CallableSource
 from robot.streaming import GraspClient
+from sim.cell.world import SimWorld
 from sim.objects import ID_POOLS
 
 ROOT = Path(__file__).resolve().parents[1]

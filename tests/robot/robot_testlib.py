@@ -7,7 +7,6 @@ import math
 import threading
 import time
 from concurrent import futures
-from pathlib import Path
 
 import cv2
 import grpc
@@ -15,10 +14,10 @@ import numpy as np
 from grpc_health.v1 import health, health_pb2_grpc
 
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
+from robot.calibration import CONFIGS  # noqa: F401 (the tests' calibrations, re-exported)
 from robot.pose import pixel_rays, project
 
 GRASPS_PER_FRAME = 3
-CONFIGS = Path(__file__).resolve().parents[2] / "robot" / "configs"
 
 
 def decode(image: bytes) -> np.ndarray:

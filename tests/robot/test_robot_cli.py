@@ -14,8 +14,8 @@ from robot_testlib import CONFIGS, FakeDetector, serve
 
 from grasp.framing import scale_for
 from robot.cli import EXIT_CONFIG, EXIT_FAILED, EXIT_OK, EXIT_REFUSED, EXIT_ROBOT, EXIT_SERVICE, main
-from robot.emulator.rosbridge_server import RosbridgeServer
 from robot.pose import project
+from robot_emulator.rosbridge_server import RosbridgeServer
 
 SIM_YAML = str(CONFIGS / "sim_fixed_camera.yaml")
 

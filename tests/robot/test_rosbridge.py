@@ -10,12 +10,12 @@ import pytest
 
 from robot.backends.base import RobotError, RobotUnavailable, joint_names
 from robot.backends.rosbridge import connect_rosbridge
-from robot.emulator.baxter import GRIPPER_ID
-from robot.emulator.rosbridge_server import RosbridgeServer
 from robot.pick import PickError, execute_pick, plan_pick
 from robot.pose import grasp_to_pose
 from robot.sources import RosTopicSource
 from robot.transforms import quat_from_euler
+from robot_emulator.baxter import GRIPPER_ID
+from robot_emulator.rosbridge_server import RosbridgeServer
 
 DOWN = quat_from_euler(np.pi, 0, 0.3)
 

@@ -31,6 +31,7 @@ pytestmark = pytest.mark.skipif(ROS_MISSING is not None, reason=ROS_MISSING or "
 MASTER_WAIT_S = 20.0
 CLIENT_TIMEOUT_S = 60.0
 CHECK_SCRIPT = Path(__file__).with_name("rospy_client_check.py")
+REPO = Path(__file__).resolve().parents[2]  # robot_emulator is run from the checkout (it is not installed)
 
 
 def _free_port() -> int:
@@ -67,7 +68,8 @@ def report(tmp_path_factory) -> dict:
             assert time.monotonic() < deadline, "roscore did not come up"
             time.sleep(0.1)
         node = subprocess.Popen(
-            [sys.executable, "-m", "robot.emulator.ros_node"], env=env, stdout=subprocess.PIPE, text=True
+            [sys.executable, "-m", "robot_emulator.ros_node"], env=env, cwd=REPO, stdout=subprocess.PIPE,
+            text=True,
         )
         line = node.stdout.readline()
         assert "ready" in line, f"test node did not start: {line!r}"

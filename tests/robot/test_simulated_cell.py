@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from robot_testlib import CONFIGS, FakeDetector, mask_grasp, serve
 
-from robot.cli import EXIT_OK, main
+from robot.cli import EXIT_CONFIG, EXIT_OK, main
 
 pytestmark = [
     pytest.mark.slow,
@@ -20,7 +20,7 @@ SIM_YAML = str(CONFIGS / "sim_fixed_camera.yaml")
 
 def test_baxter_urdf_loads_with_sdk_joint_names(sim_calib):
     from robot.backends.base import joint_names
-    from robot.simulated import SimBaxter, SimWorld
+    from sim.cell import SimBaxter, SimWorld
 
     world = SimWorld(sim_calib)
     try:
@@ -47,8 +47,8 @@ def test_the_simulated_fingers_close_to_the_calibrations_gap(sim_calib, gap):
     """The URDF's fingers close to 16 mm; a calibration that closes to 0 mounts them 8 mm closer each, as a
     finger set of another width would, and a range the fingers' travel cannot give is refused."""
     from robot.backends.base import RobotError
-    from robot.simulated import SimWorld
-    from robot.simulated.world import FINGER_TRAVEL_M
+    from sim.cell import SimWorld
+    from sim.cell.world import FINGER_TRAVEL_M
 
     g = sim_calib.gripper
     calib = sim_calib.model_copy(update={"gripper": g.model_copy(
@@ -148,10 +148,16 @@ def test_sim_picks_draw_objects_from_the_named_pool(capsys, pool, ids):
     assert all(int(r["object"].split("/")[1]) in ids for r in summary["records"])
 
 
+def test_an_unknown_pool_is_refused_before_the_service_is_asked(caplog):
+    argv = ["pick", "--sim", "--config", SIM_YAML, "--service", "127.0.0.1:1", "--objects", "ycb"]
+    assert main(argv) == EXIT_CONFIG  # nothing listens at port 1: asking the service would be EXIT_SERVICE
+    assert "--objects: objects must be one of held-out, validation, cubes, got 'ycb'" in caplog.text
+
+
 def test_hand_camera_renders_from_the_endpoint_pose():
     from robot.calibration import load_calibration
     from robot.pose import backproject_plane, project
-    from robot.simulated import SimBaxter, SimWorld
+    from sim.cell import SimBaxter, SimWorld
 
     calib = load_calibration(CONFIGS / "baxter_left_hand_camera.yaml")
     world = SimWorld(calib)

@@ -12,6 +12,7 @@ import pytest
 from robot_testlib import CONFIGS, FakeDetector, serve
 from test_service_integration import MODELS, service_target  # noqa: F401 (the real service fixture)
 
+from grasp import manifest
 from robot.cli import EXIT_OK, EXIT_REFUSED, main
 
 pytestmark = [
@@ -21,15 +22,16 @@ pytestmark = [
 SIM_YAML = str(CONFIGS / "sim_fixed_camera.yaml")
 RUN_TIMEOUT_S = 300
 
+DETECTOR = manifest.load(MODELS).path("objdet") if manifest.has_manifest(MODELS) else None  # the shipped one
 needs_detector = pytest.mark.skipif(
-    not (MODELS / "objdet.onnx").exists() or importlib.util.find_spec("onnxruntime") is None,
-    reason="needs models/objdet.onnx and the serve extra",
+    DETECTOR is None or importlib.util.find_spec("onnxruntime") is None,
+    reason="needs the shipped detector (models/manifest.json) and the serve extra",
 )
 
 
 def test_scene_on_the_cell_table_is_in_view_and_registered(sim_calib):
-    from robot.simulated import SimBaxter, SimWorld
-    from robot.simulated.tools import place_tool_scene
+    from sim.cell import SimBaxter, SimWorld
+    from sim.cell.tools import place_tool_scene
     from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 
     world, tools = SimWorld(sim_calib), ToolWorld()
@@ -118,9 +120,9 @@ def test_fetch_the_hammer_with_the_real_service(service_target, tmp_path):  # no
 
 def _validation_frame(sim_calib, scene: int):
     """Validation tool scene ``scene`` on the cell's table: (classes placed, the camera's RGB frame, tool boxes)."""
-    from robot.simulated import SimWorld
-    from robot.simulated.tool_frames import tool_boxes
-    from robot.simulated.tools import place_tool_scene
+    from sim.cell import SimWorld
+    from sim.cell.tool_frames import tool_boxes
+    from sim.cell.tools import place_tool_scene
     from sim.tool_scenes import ToolWorld, make_tool_scene, scene_seed
 
     world, tools = SimWorld(sim_calib), ToolWorld()
@@ -137,7 +139,7 @@ def _shipped_detector(sim_calib):
     from grasp.framing import DEFAULT_SCALE, scale_for
     from grasp.objdet_post import OnnxObjectDetector
 
-    det = OnnxObjectDetector(MODELS / "objdet.onnx")
+    det = OnnxObjectDetector(DETECTOR)
     return det, det.info.frame_scale(scale_for(sim_calib.table_metres_per_pixel()), DEFAULT_SCALE)
 
 
@@ -185,7 +187,7 @@ def test_pliers_beside_a_hammer_are_pliers_not_a_file(sim_calib):
 
     placed, rgb, _ = _validation_frame(sim_calib, 50_390)
     assert sorted(placed) == ["hammer", "pliers"]
-    meta = open_session(MODELS / "objdet.onnx").get_modelmeta().custom_metadata_map
+    meta = open_session(DETECTOR).get_modelmeta().custom_metadata_map
     assert len(json.loads(meta[SYMMETRIES_KEY])) == 8
     det, scale = _shipped_detector(sim_calib)
     found = det.detect(rgb, scale=scale)

@@ -6,8 +6,8 @@ import numpy as np
 import pybullet as pb
 
 from robot.calibration import Calibration
-from robot.simulated.baxter import SimBaxter
-from robot.simulated.world import SimWorld
+from sim.cell.baxter import SimBaxter
+from sim.cell.world import SimWorld
 
 __all__ = ["marker_pixels"]
 

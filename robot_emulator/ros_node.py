@@ -3,7 +3,7 @@
 Publishes ``/robot/state``, ``/robot/joint_states``, endpoint and gripper states and the hand
 camera images; subscribes to enable, joint and gripper commands; serves the IK services --
 all with the project's generated ``baxter_core_msgs`` (so md5 sums are checked by ROS itself).
-Usage: ``python -m robot.emulator.ros_node`` (needs a running ``roscore``).
+Usage: ``python -m robot_emulator.ros_node`` (needs a running ``roscore``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import threading
 
 from robot.backends.baxter_ros import topics
 from robot.backends.rospy_backend import from_dict, msg_class, to_dict
-from robot.emulator.baxter import FakeBaxter
+from robot_emulator.baxter import FakeBaxter
 
 __all__ = ["main"]
 

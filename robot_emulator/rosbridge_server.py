@@ -7,7 +7,7 @@ Handles the operations a roslibpy client sends: ``advertise``, ``unadvertise``,
 field by field against the project's ``baxter_core_msgs`` definitions; mismatches are kept
 in :attr:`RosbridgeServer.protocol_errors`.
 
-Usage: ``python -m robot.emulator.rosbridge_server --port 9090``.
+Usage: ``python -m robot_emulator.rosbridge_server --port 9090``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
 from robot.baxter_msgs import fields
-from robot.emulator.baxter import FakeBaxter
+from robot_emulator.baxter import FakeBaxter
 
 __all__ = ["RosbridgeServer", "main"]
 

@@ -1,4 +1,4 @@
-"""``robot.simulated.tool_frames``: tool scenes rendered in the cell and framed as the detector sees them."""
+"""``sim.cell.tool_frames``: tool scenes rendered in the cell and framed as the detector sees them."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def frames(tmp_path_factory):
-    from robot.simulated.tool_frames import write_cell_frames
+    from sim.cell.tool_frames import write_cell_frames
 
     return write_cell_frames(tmp_path_factory.mktemp("cell-frames"), "train", 3, progress=False)
 
@@ -48,7 +48,7 @@ def test_frames_are_the_cell_camera_at_the_detectors_scale(frames):
 
 
 def test_the_validation_and_figure_scenes_stay_out_of_datasets(tmp_path):
-    from robot.simulated.tool_frames import write_cell_frames
+    from sim.cell.tool_frames import write_cell_frames
     from sim.defaults import VALIDATION_TOOL_SCENE_START
 
     with pytest.raises(ValueError, match="stops before them"):
@@ -57,7 +57,7 @@ def test_the_validation_and_figure_scenes_stay_out_of_datasets(tmp_path):
 
 def test_shifted_scenes_keep_the_tools_cut_by_the_frames_edge(tmp_path):
     from grasp.data.tool_scenes import ToolDataset
-    from robot.simulated.tool_frames import write_cell_frames
+    from sim.cell.tool_frames import write_cell_frames
 
     def cut_fraction(root) -> float:
         ds = ToolDataset(root)

@@ -16,7 +16,7 @@ from robot.backends.base import (
     RobotState,
     joint_names,
 )
-from robot.simulated.world import FINGER_TRAVEL_M, SimWorld
+from sim.cell.world import FINGER_TRAVEL_M, SimWorld
 from sim.physics import TIME_STEP
 
 __all__ = ["SimBaxter"]

@@ -1,10 +1,10 @@
 """Tool scenes on the simulated cell's table, as the detector sees them: a detection dataset at the cell's scale.
 
-``python -m robot.simulated.tool_frames OUT --split train --scenes 1500``
+``python -m sim.cell.tool_frames OUT --split train --scenes 1500``
 
 Scene ``i`` of a split (:func:`sim.tool_scenes.scene_seed`) is drawn and settled by
 :func:`sim.tool_scenes.make_tool_scene`, rebuilt on the cell's table exactly as ``robot pick --sim --object``
-rebuilds it (:func:`robot.simulated.tools.place_tool_scene`), rendered by the calibrated camera and framed as the
+rebuilds it (:func:`sim.cell.tools.place_tool_scene`), rendered by the calibrated camera and framed as the
 service frames the detector's input for that camera (:func:`grasp.objdet_post.detector_image` at
 :func:`grasp.objdet_post.detector_frame_scale`: the calibration's metres per pixel carried to the detector's
 training scale).  Boxes come from the camera's segmentation (:func:`tool_boxes`), mapped into the detector image.
@@ -30,15 +30,15 @@ from tqdm import tqdm
 from grasp.data.tool_scenes import IMAGES, LABELS, MANIFEST
 from grasp.framing import DEFAULT_SCALE, scale_for
 from grasp.objdet_post import detector_frame_scale, detector_image
-from robot.calibration import load_calibration
-from robot.simulated.tools import PlacedObject, place_tool_scene
-from robot.simulated.world import SimWorld, stdout_to_stderr
+from robot.calibration import CONFIGS, load_calibration
+from sim.cell.tools import PlacedObject, place_tool_scene
+from sim.cell.world import SimWorld, stdout_to_stderr
 from sim.defaults import VALIDATION_TOOL_SCENE_START
 from sim.tool_scenes import TOOL_IMAGE_SIZE, ToolWorld, make_tool_scene, scene_seed
 
 __all__ = ["tool_boxes", "write_cell_frames"]
 
-DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "sim_fixed_camera.yaml")
+DEFAULT_CONFIG = str(CONFIGS / "sim_fixed_camera.yaml")
 DETECTOR_OBJECT_SCALE = DEFAULT_SCALE  # detector px per Cornell px of the shipped detector (objdet v2+ metadata)
 MIN_BOX_SIDE_PX = 2.0  # a box narrower than this in the detector image (cut by the framing) is dropped
 

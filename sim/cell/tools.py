@@ -31,8 +31,10 @@ from robot.calibration import Calibration, TransformSpec
 from robot.detections import GraspCandidates
 from robot.pipeline import NO_GRASP, PickAttempt
 from robot.selection import SelectionRule, object_request_rule
-from robot.simulated.baxter import SimBaxter
-from robot.simulated.trials import (
+from robot.sources import CallableSource, CapturedFrame
+from robot.streaming import ServiceUnavailable
+from sim.cell.baxter import SimBaxter
+from sim.cell.trials import (
     LIFT_SUCCESS_FRACTION,
     RunConfig,
     TimedService,
@@ -42,9 +44,7 @@ from robot.simulated.trials import (
     retry_looks,
     run_summary,
 )
-from robot.simulated.world import SimObject, SimWorld, stdout_to_stderr
-from robot.sources import CallableSource, CapturedFrame
-from robot.streaming import ServiceUnavailable
+from sim.cell.world import SimObject, SimWorld, stdout_to_stderr
 from sim.defaults import ABSENT_TOOL_FRACTION, HELDOUT_TOOL_SCENE_START
 from sim.scene import VIEW_MARGIN_PX
 

@@ -14,8 +14,10 @@ from robot.calibration import Calibration
 from robot.detections import GraspCandidates
 from robot.pipeline import EXECUTED, NO_GRASP, PickAttempt
 from robot.selection import SelectionRule
-from robot.simulated.baxter import SimBaxter
-from robot.simulated.trials import (
+from robot.sources import CallableSource, CapturedFrame
+from robot.streaming import ServiceUnavailable
+from sim.cell.baxter import SimBaxter
+from sim.cell.trials import (
     LIFT_SUCCESS_FRACTION,
     RunConfig,
     TimedService,
@@ -25,21 +27,25 @@ from robot.simulated.trials import (
     retry_looks,
     run_summary,
 )
-from robot.simulated.world import SimObject, SimWorld
-from robot.sources import CallableSource, CapturedFrame
-from robot.streaming import ServiceUnavailable
+from sim.cell.world import SimObject, SimWorld
 from sim.objects import EVAL_IDS, ID_POOLS
 
 __all__ = ["SimRunConfig", "run_sim_picks"]
 
 LOG = logging.getLogger(__name__)
 CUBE_URDF = "cube_small.urdf"
+CUBES = "cubes"  # the --objects pool of one small cube
+OBJECT_POOLS = (*ID_POOLS, CUBES)  # what robot pick --sim --objects accepts
 LIFTED = "lifted"
 
 
 @dataclass(frozen=True, kw_only=True)
 class SimRunConfig(RunConfig):
-    objects: str = "held-out"  # a key of sim.objects.ID_POOLS (held out: reported figures), or "cubes"
+    objects: str = "held-out"  # a key of sim.objects.ID_POOLS (held out: reported figures), or CUBES
+
+    def __post_init__(self) -> None:
+        if self.objects not in OBJECT_POOLS:
+            raise ValueError(f"objects must be one of {', '.join(OBJECT_POOLS)}, got {self.objects!r}")
 
 
 def run_sim_picks(
@@ -68,11 +74,11 @@ def run_sim_picks(
             world.clear_objects()
             robot.go_home()
             index = int(indices[i % len(indices)])
-            obj = world.spawn_object(index, path=CUBE_URDF if cfg.objects == "cubes" else None)
+            obj = world.spawn_object(index, path=CUBE_URDF if cfg.objects == CUBES else None)
             frame = source.read()
             rec = {
                 "trial": i,
-                "object": CUBE_URDF if cfg.objects == "cubes" else f"random_urdfs/{index:03d}",
+                "object": CUBE_URDF if cfg.objects == CUBES else f"random_urdfs/{index:03d}",
                 "success": False,
             }
             try:
@@ -98,7 +104,7 @@ def run_sim_picks(
             "first_attempt_success_rate": round(first / max(1, len(records)), 4),
             "outcomes": count_outcomes(records),
             "objects": "cube_small"
-            if cfg.objects == "cubes"
+            if cfg.objects == CUBES
             else f"random_urdfs {pool.start}-{pool.stop - 1} ({cfg.objects})",
             **run_summary(records, service, cfg, calib),
         }
