@@ -7,7 +7,7 @@ import importlib
 import sys
 
 # subcommand modules, each with add_parser(subparsers); imported lazily so `grasp --help` is fast
-SUBCOMMANDS = ["train", "evaluate", "calibrate", "predict", "export", "sim"]
+SUBCOMMANDS = ["train", "evaluate", "calibrate", "predict", "export", "sim", "recipe"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,6 +20,18 @@ EVAL_IDS = range(900, 1000)
 VALIDATION_IDS = range(800, 900)  # of the training ids: where recipes, thresholds and scales are chosen
 VALIDATION_OBJECTS = f"{VALIDATION_IDS.start}-{VALIDATION_IDS.stop - 1}"  # the same as an --objects value
 ID_POOLS = {"held-out": EVAL_IDS, "validation": VALIDATION_IDS}  # by name, for command lines
+TRAINING_IDS = range(TRAIN_IDS.start, VALIDATION_IDS.start)  # of the training ids: what nets are trained on
+# every named id range, for recipes (recipes/*.yaml name their splits; grasp_cli.recipe_spec resolves them)
+OBJECT_SPLITS = {"training": TRAINING_IDS, "trainable": TRAIN_IDS, **ID_POOLS}
+
+
+def split_objects(name: str) -> str:
+    """The ``--objects`` value (``"800-899"``) of a named split of :data:`OBJECT_SPLITS`."""
+    if name not in OBJECT_SPLITS:
+        raise ValueError(f"unknown object split {name!r}; known: {', '.join(OBJECT_SPLITS)} "
+                         "(sim.objects.OBJECT_SPLITS)")
+    ids = OBJECT_SPLITS[name]
+    return f"{ids.start}-{ids.stop - 1}"
 
 # Named pybullet_data objects (URDF path, scale that fits a ~10 cm gripper).
 NAMED_OBJECTS: dict[str, tuple[str, float]] = {
