@@ -35,7 +35,7 @@ ARG UID=10001
 RUN groupadd --gid ${UID} grasp \
  && useradd --uid ${UID} --gid grasp --home-dir /app --no-create-home --shell /usr/sbin/nologin grasp
 COPY --from=build /opt/venv /opt/venv
-COPY --chown=root:root models/*.onnx /app/models/
+COPY --chown=root:root models/manifest.json models/*.onnx /app/models/
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \

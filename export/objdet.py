@@ -13,8 +13,8 @@ Contract (read by ``grasp.objdet_post``, the service and the sim benchmark):
   detection needs, chosen on validation scenes: ``loadtest/tools_cell_detect.py --choose``) and
   symmetries (the input symmetries the graph averages over, ``--symmetries``; ``[""]``: none).
 
-``python -m export.objdet runs/objdet/best.pt models/objdet.onnx --conf-threshold 0.4``;
-``python -m export.objdet --stamp models/objdet.onnx models/objdet.onnx --version 2 --conf-threshold 0.4``
+``python -m export.objdet runs/objdet/best.pt runs/objdet/objdet.onnx --conf-threshold 0.4``;
+``python -m export.objdet --stamp runs/objdet/objdet.onnx runs/objdet/stamped.onnx --version 2 --conf-threshold 0.4``
 rewrites the metadata of an exported file (same graph and weights) with a new version and threshold;
 ``--conf-thresholds '{"hammer": 0.57, ...}'`` adds per-class thresholds (``conf_thresholds``), ``--nms agnostic``
 class-agnostic NMS (``nms``; both chosen together on validation scenes).
@@ -32,6 +32,7 @@ import onnx
 import torch
 
 from export.onnx_export import ExportReport, PredictContract
+from grasp import manifest
 from grasp.framing import DEFAULT_SCALE
 from grasp.models.objdet import ObjDet, SymmetryAveraged, load_objdet
 from grasp.models.symmetry import SYMMETRIES, parse_symmetries
@@ -66,9 +67,11 @@ def export_objdet(
     """Export, run the ONNX checker, and compare onnxruntime with torch on ``check_images`` (N, S, S, 3) uint8.
 
     ``symmetries`` other than ``("",)``: the graph averages the detector over those symmetries of its input
-    (:class:`grasp.models.objdet.SymmetryAveraged`; recorded as the ``symmetries`` metadata).
+    (:class:`grasp.models.objdet.SymmetryAveraged`; recorded as the ``symmetries`` metadata).  Refuses an
+    ``out`` in a model store (``grasp.manifest.refuse_store_write``).
     """
     checkpoint, out = Path(checkpoint), Path(out)
+    manifest.refuse_store_write(out)
     net, ckpt = load_objdet(checkpoint)
     model = net if tuple(symmetries) == ("",) else SymmetryAveraged(net, tuple(symmetries))
     size = int(model.config.input_size)
@@ -115,7 +118,8 @@ def stamp(src: str | Path, out: str | Path, version: str, conf_threshold: float,
           nms_mode: str = NMS_CLASS) -> dict[str, str]:
     """Rewrite an exported detector's metadata (``model_version``, ``conf_threshold``, ``object_scale``, ``nms``
     and, given ``class_thresholds``, ``conf_thresholds``, else none; the graph and weights unchanged) into
-    ``out``; returns the new metadata."""
+    ``out`` (never in a model store: ``grasp.manifest.refuse_store_write``); returns the new metadata."""
+    manifest.refuse_store_write(Path(out))
     if not 0.0 <= conf_threshold <= 1.0:
         raise ValueError(f"conf_threshold must be in [0, 1], got {conf_threshold}")
     if nms_mode not in NMS_MODES:
@@ -166,11 +170,11 @@ def main(argv: list[str] | None = None) -> None:
                          f"{SYMMETRIES[1:]} (h: mirrored left-right, v: top-bottom, t: transposed), or 'all'")
     ap.add_argument("--stamp", action="store_true", help="rewrite an exported file's metadata only")
     args = ap.parse_args(argv)
-    if args.stamp:
-        print(json.dumps(stamp(args.checkpoint, args.out, args.version, args.conf_threshold,
-                                class_thresholds=args.conf_thresholds, nms_mode=args.nms), indent=1))
-        return
     try:
+        if args.stamp:
+            print(json.dumps(stamp(args.checkpoint, args.out, args.version, args.conf_threshold,
+                                   class_thresholds=args.conf_thresholds, nms_mode=args.nms), indent=1))
+            return
         report = export_objdet(args.checkpoint, args.out, args.version, conf_threshold=args.conf_threshold,
                                symmetries=parse_symmetries(args.symmetries))
     except ValueError as e:

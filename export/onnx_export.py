@@ -12,6 +12,7 @@ import onnx
 import torch
 from torch import nn
 
+from grasp import manifest
 from grasp.framing import DEFAULT_SCALE
 from grasp.models import load_checkpoint
 from grasp.models.multigrasp import MultiGraspNet, SymmetryAveraged
@@ -75,17 +76,19 @@ def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
 
     ``symmetries`` other than ``("",)`` (multi-grasp only): the graph averages the net over those symmetries of
     its input (:class:`grasp.models.multigrasp.SymmetryAveraged`; recorded as the ``symmetries`` metadata), and
-    the file is named ``multigrasp-avg``, so that a service serves it beside the plain net.
+    the model is named ``multigrasp-avg``, so that a service serves it beside the plain net.
 
     Raises :class:`ExportError` (and leaves no file at ``out``) when the written model breaks the
     contract or onnxruntime and torch disagree by more than ``atol`` on ``check_images``, as timm's
-    exporter does.
+    exporter does.  Refuses (``grasp.manifest.ManifestError``, before any work) an ``out`` in a model store:
+    export under ``runs/`` and ship from there (``grasp.manifest.ship``).
 
     Args:
         check_images (ndarray[N, S, S, 3] uint8 | None): images for the parity check; random
             images when None (pass real ones: random pixels exercise the net far from its data).
     """
     checkpoint, out = Path(checkpoint), Path(out)
+    manifest.refuse_store_write(out)
     model, ckpt = load_checkpoint(checkpoint)
     if tuple(symmetries) != ("",):
         if not isinstance(model, MultiGraspNet):

@@ -31,8 +31,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from grasp import manifest
     from grasp.models import load_checkpoint, save_checkpoint
 
+    manifest.refuse_store_write(args.out)  # checkpoints enter models/ with their model, through ship
     if args.trials is None and args.opening_scale is None and not args.reset:
         raise ValueError("give --trials (score calibration), --opening-scale, --reset, or several")
     model, ckpt = load_checkpoint(args.checkpoint)

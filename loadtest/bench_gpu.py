@@ -67,7 +67,6 @@ from grasp.onnx_contract import (
 from grasp_rpc.v1 import grasp_pb2_grpc
 
 MS = 1000.0
-MODEL_FILE = "multigrasp.onnx"
 MODEL = "multi"
 TOP_K = 5
 WARMUP_RUNS = 3
@@ -513,8 +512,10 @@ def _parity_phase(model: Path, plan: Plan, trt_cache: Path, data: Path, subset: 
 
 def run(a: argparse.Namespace, save) -> dict:
     """The whole plan; ``save(report)`` is called after every phase, so a run cut short leaves its results."""
+    from service.engine import find_model  # onnxruntime, imported where it is used (as below)
+
     models_dir = a.models
-    model = models_dir / MODEL_FILE
+    model = find_model(models_dir, MODEL).path
     with tempfile.TemporaryDirectory(prefix="grasp-trt-") as tmp:
         trt_cache = Path(tmp)
         clock = Clock(a.budget_s)

@@ -22,8 +22,9 @@ object may be lifted).  Reported:
   (the network's top grasp, no detector), ``oracle-box`` (network grasps
   selected with the ground-truth boxes: the detector's share of failures).
 
-Usage: python loadtest/bench_objects.py [--scenes 40] [--detector models/objdet.onnx]
-       [--grasp-model models/multigrasp.onnx] [--rule highest_score] [--url URL] [--out runs/bench-objects]
+Usage: python loadtest/bench_objects.py [--scenes 40] [--detector FILE]
+       [--grasp-model FILE] [--rule highest_score] [--url URL] [--out runs/bench-objects]
+(the detector and grasp net default to the manifest's objdet and multi, models/manifest.json)
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ import numpy as np
 from reports import report_path, write_sheet
 from tqdm import tqdm
 
+from grasp import manifest
 from grasp.evaluation.detection import mean_average_precision
 from grasp.geometry import to_corners
 from grasp.objdet_post import ObjectBoxes, OnnxObjectDetector
@@ -255,8 +257,9 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--start", type=int, default=HELDOUT_TOOL_SCENE_START, help="first held-out scene index")
-    ap.add_argument("--detector", type=Path, default=REPO / "models" / "objdet.onnx")
-    ap.add_argument("--grasp-model", type=Path, default=REPO / "models" / "multigrasp.onnx")
+    shipped = manifest.load()
+    ap.add_argument("--detector", type=Path, default=shipped.path("objdet"))
+    ap.add_argument("--grasp-model", type=Path, default=shipped.path("multi"))
     ap.add_argument("--rule", choices=RULES, default="highest_score")
     ap.add_argument("--shrink", type=float, default=DEFAULT_SHRINK)
     ap.add_argument("--absent", type=float, default=0.2, help="fraction of requests for an absent tool")

@@ -10,9 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import SecretStr
+from pydantic import SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from grasp import manifest
 from robot.streaming import CONNECT_TIMEOUT_S, DETECT_TIMEOUT_S, InsecureSettings, StreamSettings
 
 __all__ = ["RobotSettings"]
@@ -24,7 +25,9 @@ class RobotSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ROBOT_", extra="ignore")
 
     service: str = "localhost:50051"
-    model: str = "multi-avg"  # the multi-grasp net averaged over the input's symmetries; "multi": 8x cheaper
+    # "": the shipped manifest's robot default (grasp.manifest; multi-avg, the multi-grasp net averaged over the
+    # input's symmetries; "multi": 8x cheaper); resolved when the settings are built
+    model: str = ""
     top_k: int = 10
     rule: str = ""  # object requests: the service's grasp rule (highest_score | nearest_centroid); "": default
     backend: str = "dry-run"
@@ -50,6 +53,15 @@ class RobotSettings(BaseSettings):
     service_name: str = ""  # name to check in the service's certificate; "": the host of `service`
     token: SecretStr | None = None  # bearer token (or token_file); sent only over TLS
     token_file: Path | None = None
+
+    @model_validator(mode="after")
+    def _manifest_default_model(self) -> RobotSettings:
+        if not self.model:
+            try:
+                self.model = manifest.default_alias("robot")
+            except FileNotFoundError as e:
+                raise ValueError(f"no model given (--model, ROBOT_MODEL) and {e}") from None
+        return self
 
     def bearer_token(self) -> str:
         """The token (from ``token`` or the first non-comment line of ``token_file``), "" for none."""

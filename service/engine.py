@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
+from grasp import manifest
 from grasp.objdet_post import OBJDET_MODEL_NAME, DetectorInfo, detector_info
 from grasp.onnx_contract import (
     CPU,
@@ -182,16 +183,49 @@ def read_model_info(path: Path) -> ModelInfo:
                      outputs=outputs)
 
 
+def _manifest_models(models_dir: Path, onnx_files: list[Path]) -> list[ModelInfo]:
+    """The files ``models_dir``'s manifest lists, each checked against its entry (alias, version)."""
+    store = manifest.load(models_dir)  # refuses a manifest that names a missing file
+    listed = {store.path(e) for e in store.entries}
+    unlisted = [p.name for p in onnx_files if p not in listed]
+    if unlisted:
+        raise ValueError(f"{models_dir}: {', '.join(unlisted)} not in {manifest.MANIFEST_NAME} "
+                         "(a model enters a store through grasp.manifest.ship)")
+    infos = []
+    for entry in store.entries:
+        info = read_model_info(store.path(entry))
+        if (info.alias, info.version) != (entry.alias, entry.version):
+            raise ValueError(f"{info.path}: its metadata makes it {info.alias} version {info.version}, "
+                             f"the manifest says {entry.alias} version {entry.version}")
+        infos.append(info)
+    return infos
+
+
 def find_models(models_dir: Path) -> list[ModelInfo]:
-    """Every ``*.onnx`` under ``models_dir`` (sorted); raises FileNotFoundError when there is none."""
+    """The models of ``models_dir``: those its manifest lists, or, in a folder without one, every ``*.onnx``.
+
+    Raises FileNotFoundError when there is none, ValueError when the manifest and the files disagree.
+    """
     paths = sorted(Path(models_dir).glob("*.onnx"))
-    if not paths:
+    if manifest.has_manifest(models_dir):
+        infos = _manifest_models(Path(models_dir), paths)
+    elif not paths:
         raise FileNotFoundError(f"no ONNX models (*.onnx) in {models_dir}")
-    infos = [read_model_info(p) for p in paths]
+    else:
+        infos = [read_model_info(p) for p in paths]
     names = [i.name for i in infos]
     if len(set(names)) != len(names):
         raise ValueError(f"duplicate model_name in {models_dir}: {names}")
     return infos
+
+
+def find_model(models_dir: Path, name: str) -> ModelInfo:
+    """The model called ``name`` (its name or alias) among :func:`find_models`; KeyError when there is none."""
+    infos = find_models(models_dir)
+    for info in infos:
+        if name in (info.name, info.alias):
+            return info
+    raise KeyError(f"no model {name!r} in {models_dir} (models: {', '.join(i.alias for i in infos)})")
 
 
 class ModelRunner:

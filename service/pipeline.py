@@ -1,7 +1,7 @@
 """The request pipeline: one detection request from its parameters to a result, for both front ends.
 
 :meth:`RequestPipeline.handle` is the one sequence the HTTP and gRPC front ends call:
-validate the parameters (and the object request) -> deadline -> admission -> read the image ->
+validate the parameters (and the object request) -> deadline -> read the image -> admission ->
 decode + frame to network input (decode thread pool) -> engine queue and session ->
 ``rank_grasps`` + ``Framing.to_frame`` (in the engine's worker, or with ``postprocess = "pool"``
 handed from the worker to the decode pool, so a GPU worker is back at its next batch at once) -> the result
@@ -136,7 +136,7 @@ class RequestPipeline:
     # --- the one entry point ---
     async def handle(self, request: GraspRequest, read: ImageReader,
                      started: float) -> Detection | ObjectDetection:
-        """Serve one request: parameters -> deadline -> admission -> ``read()`` the image -> detect.
+        """Serve one request: parameters -> deadline -> ``read()`` the image -> admission -> detect.
 
         ``started``: ``time.monotonic()`` when the request arrived (the deadline and ``timing.total``
         count from it).  Errors are :class:`ServiceError`; the front end reports them.
@@ -144,8 +144,8 @@ class RequestPipeline:
         params = self.params(request.model, request.top_k, request.min_score, request.scale)
         obj = self.object_request(request.object, request.rule)
         deadline = self.deadline(started, request.deadline_ms)
+        data = await read()  # before admission: a slow upload holds its connection, never a place in the queue
         with self.admit(params, obj):
-            data = await read()
             if obj is None:
                 return await self.detect(data, params, deadline, started)
             return await self.detect_object(data, params, obj, deadline, started)
@@ -181,7 +181,7 @@ class RequestPipeline:
         det = self.object_detector
         if det is None:
             raise ServiceError(ErrorKind.INVALID_ARGUMENT, "no object detector is loaded (put one, e.g. "
-                               "objdet.onnx or an Ultralytics YOLO export, in the models folder)")
+                               "objdet-v6.onnx or an Ultralytics YOLO export, in the models folder)")
         rule = rule or DEFAULT_RULE
         if rule not in RULES:
             raise ServiceError(ErrorKind.INVALID_ARGUMENT, f"rule must be one of {list(RULES)}, got {rule!r}")

@@ -1,6 +1,7 @@
 """Untrained stand-in models that follow the ONNX model contract, for tests and benchmarks.
 
-The trained models ship in ``models/`` (written by ``export/``).  Where they are
+The trained models ship in ``models/`` (listed in its ``manifest.json``, put there by ``grasp.manifest.ship``);
+a folder of stand-ins has no manifest, so the service serves each ``*.onnx`` in it.  Where the trained ones are
 absent, or where a test needs a model of a given cost, this module writes small
 convolutional graphs with random weights that honour the same contract:
 

@@ -181,7 +181,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     src = e.add_mutually_exclusive_group()
     src.add_argument("--model", type=Path, help="ONNX model following the contract")
     src.add_argument("--service", help="URL of a running grasp service, e.g. http://127.0.0.1:8000")
-    e.add_argument("--service-model", default="multi", help="the service's model query value")
+    e.add_argument("--service-model", default=None,
+                   help="the service's model query value (default: the manifest's sim default, multi)")
     e.add_argument("--name", default=None, help="planner name in the results (default: the model's name)")
     e.add_argument(
         "--baselines",
@@ -263,8 +264,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         planners.append(ModelPlanner(model, args.name or model.metadata.get("model_name") or args.model.stem))
         extra["model"] = {"path": str(args.model), "metadata": model.metadata}
     elif args.service:
-        planners.append(ModelPlanner(ServiceModel(args.service, args.service_model), args.name or "service"))
-        extra["model"] = {"service": args.service, "model": args.service_model}
+        service_model = ServiceModel(args.service, args.service_model)
+        planners.append(ModelPlanner(service_model, args.name or "service"))
+        extra["model"] = {"service": args.service, "model": service_model.model}
     known = {"random": RandomPlanner, "heuristic": HeuristicPlanner}
     for name in filter(None, (s.strip() for s in args.baselines.split(","))):
         if name == "none":

@@ -24,6 +24,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from grasp import manifest
 from grasp.framing import frame_to_input
 from grasp.geometry import wrap_angle
 from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES, open_session
@@ -74,19 +75,21 @@ class ServiceModel:
     """The running grasp service: ``POST {url}/grasps?model=..&top_k=..&scale=..`` with the PNG as the body.
 
     ``scale`` (network px per uploaded px) is passed explicitly so the service
-    maps the sim frame as :class:`OnnxModel` does.
+    maps the sim frame as :class:`OnnxModel` does.  ``model`` None: the model the
+    shipped manifest names for the simulation (``grasp.manifest``, ``defaults.sim``).
     """
 
     def __init__(
         self,
         url: str,
-        model: str = "multi",
+        model: str | None = None,
         top_k: int = DEFAULT_TOP_K,
         object_scale: float = DEFAULT_OBJECT_SCALE,
         timeout: float = HTTP_TIMEOUT_S,
     ) -> None:
         self.url = url.rstrip("/")
-        self.model, self.top_k, self.timeout = model, top_k, timeout
+        self.model = model or manifest.default_alias("sim")
+        self.top_k, self.timeout = top_k, timeout
         self.scale = frame_scale(object_scale)
 
     def predict(self, rgb: np.ndarray) -> Ranked:

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from grasp import manifest
 from grasp.geometry import to_corners
 
 # ../shared/data/cornell-crops beside the repository (5112 real 224x224 Cornell crops).
@@ -33,14 +34,11 @@ def cornell_root() -> Path:
         pytest.skip(CORNELL_MISSING)
     return CORNELL
 
-SHIPPED_MULTIGRASP = Path(__file__).resolve().parents[1] / "models" / "multigrasp.onnx"
-
-
 @pytest.fixture(scope="session")
 def shipped_multigrasp(tmp_path_factory) -> Path:
-    """The shipped multi-grasp ONNX file, or a contract-conforming stand-in where it is absent."""
-    if SHIPPED_MULTIGRASP.exists():
-        return SHIPPED_MULTIGRASP
+    """The shipped multi-grasp ONNX file (``multi`` in the manifest), or a contract-conforming stand-in."""
+    if manifest.has_manifest(manifest.SHIPPED_MODELS_DIR):
+        return manifest.load().path("multi")
     from service.standin import write_standin_models
 
     out = tmp_path_factory.mktemp("standin")

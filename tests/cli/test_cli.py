@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from grasp import manifest
 from grasp.geometry import from_corners
 
 REPO = Path(__file__).resolve().parents[2]
-MODELS = REPO / "models"
+SHIPPED = manifest.load()
 CORNELL = REPO.parent / "shared" / "data" / "cornell-crops"
 
 
@@ -22,14 +23,14 @@ def grasp(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           cwd=cwd, timeout=300)
 
 
-@pytest.mark.parametrize("model", ["multigrasp.onnx", "singlegrasp.onnx"])
+@pytest.mark.parametrize("model", ["multi", "single"])
 def test_predict_prints_one_ranked_json_line_per_image(tmp_path, model):
     import cv2
 
     frame = np.random.default_rng(1).integers(0, 256, (480, 640, 3), dtype=np.uint8)
     cv2.imwrite(str(tmp_path / "a.png"), frame)
     cv2.imwrite(str(tmp_path / "b.jpg"), frame[:300, :200])
-    proc = grasp("predict", "--model", str(MODELS / model), "--top-k", "3", "a.png", "b.jpg", cwd=tmp_path)
+    proc = grasp("predict", "--model", str(SHIPPED.path(model)), "--top-k", "3", "a.png", "b.jpg", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     lines = [json.loads(x) for x in proc.stdout.splitlines()]
     assert [(x["image"], x["width"], x["height"]) for x in lines] == [("a.png", 640, 480), ("b.jpg", 200, 300)]
@@ -43,7 +44,7 @@ def test_predict_prints_one_ranked_json_line_per_image(tmp_path, model):
 
 def test_predict_reports_unreadable_images_and_carries_on(tmp_path):
     (tmp_path / "bad.png").write_bytes(b"not an image")
-    proc = grasp("predict", "--model", str(MODELS / "multigrasp.onnx"), "bad.png", cwd=tmp_path)
+    proc = grasp("predict", "--model", str(SHIPPED.path("multi")), "bad.png", cwd=tmp_path)
     assert proc.returncode == 1 and "cannot read image bad.png" in proc.stderr
 
 
@@ -54,7 +55,7 @@ def test_missing_model_is_a_clear_error(tmp_path):
 
 @pytest.mark.skipif(not CORNELL.is_dir(), reason=f"Cornell crops not found at {CORNELL}")
 def test_evaluate_writes_accuracy_and_predictions(tmp_path):
-    proc = grasp("evaluate", "--model", str(MODELS / "multigrasp.onnx"), "--data", str(CORNELL),
+    proc = grasp("evaluate", "--model", str(SHIPPED.path("multi")), "--data", str(CORNELL),
                  "--subset", "val", "--val-fraction", "0.02", "--predictions", "p.json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout.splitlines()[-1])

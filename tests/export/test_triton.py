@@ -15,10 +15,9 @@ from google.protobuf import text_format
 from tritonclient.grpc import model_config_pb2
 
 from export.triton import CONFIG_FILE, MODEL_FILE, TritonOptions, write_triton_repository
+from grasp import manifest
 from service.standin import StandinConfig, build_standin
 
-REPO = Path(__file__).resolve().parents[2]
-MODELS = REPO / "models"
 CLI_TIMEOUT_S = 300
 
 
@@ -36,9 +35,7 @@ def run_model(path: Path, batch: int) -> dict[str, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def shipped() -> list[Path]:
-    paths = [MODELS / f"{name}.onnx" for name in ("multigrasp", "singlegrasp")]  # the grasp-contract models
-    assert paths, f"no shipped models in {MODELS}"
-    return paths
+    return [manifest.load().path(alias) for alias in ("multi", "single")]  # the grasp-contract models
 
 
 @pytest.mark.parametrize("index", [0, 1])

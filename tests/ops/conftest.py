@@ -1,6 +1,6 @@
 """Fixtures of the operations tests: one real service subprocess shared by the load, Locust and Prometheus tests.
 
-It runs the shipped ``models/*.onnx`` when both are there, otherwise untrained
+It runs the shipped models (``models/manifest.json``) when they are there, otherwise untrained
 stand-ins with the same contract.  Its engine micro-batches (one session, batches
 of up to ``MAX_BATCH``) so that the batch-size panel has something to show.
 """
@@ -11,15 +11,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from ops_testlib import REPO, SERVICE_ENV, ServiceProcess, service_process
+from ops_testlib import SERVICE_ENV, ServiceProcess, service_process
 
-MODEL_FILES = ("multigrasp.onnx", "singlegrasp.onnx")
+from grasp import manifest
 
 
 @pytest.fixture(scope="session")
 def ops_models_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    shipped = REPO / "models"
-    if all((shipped / f).exists() for f in MODEL_FILES):
+    shipped = manifest.SHIPPED_MODELS_DIR
+    if manifest.has_manifest(shipped):
         return shipped
     from service.standin import write_standin_models
 

@@ -181,10 +181,10 @@ def test_copies_what_the_service_imports_and_the_models() -> None:
         imported |= set(re.findall(r"^(?:from|import) (\w+)", path.read_text(), re.M))
     needed = imported & set(PROJECT_PACKAGES)
     assert needed <= sources, f"the service imports {sorted(needed - sources)}, which the image lacks"
-    assert "models/*.onnx" in sources
+    assert {"models/*.onnx", "models/manifest.json"} <= sources  # the service loads what the manifest lists
     env = " ".join(final("ENV"))
     models_dir = re.search(r"GRASP_MODELS_DIR=(\S+)", env).group(1)
-    assert any(a[-1].rstrip("/") == models_dir for a in copies if "models/*.onnx" in a)
+    assert any(a[-1].rstrip("/") == models_dir for a in copies if {"models/*.onnx", "models/manifest.json"} <= set(a))
     for name in re.findall(r"GRASP_(\w+)=", env):
         assert name.lower() in Settings.model_fields, f"GRASP_{name} is not a service setting"
     assert list((REPO / "models").glob("*.onnx")), "no models to ship"

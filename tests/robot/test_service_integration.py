@@ -9,23 +9,23 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 from robot_testlib import CONFIGS
 
+from grasp import manifest
 from robot.sources import CallableSource
 from robot.streaming import CameraStream, GraspClient, StreamSettings
 
-MODELS = Path(__file__).resolve().parents[2] / "models"
+MODELS = manifest.SHIPPED_MODELS_DIR
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.skipif(
-        not (MODELS / "multigrasp.onnx").exists()
+        not manifest.has_manifest(MODELS)
         or importlib.util.find_spec("onnxruntime") is None
         or importlib.util.find_spec("service") is None,
-        reason="needs the service package, the serve extra and models/multigrasp.onnx",
+        reason="needs the service package, the serve extra and the shipped models (models/manifest.json)",
     ),
 ]
 START_TIMEOUT_S = 60.0
@@ -131,6 +131,6 @@ def test_sim_pick_against_the_service(service_target):
     assert out.returncode == 0, out.stderr[-3000:]
     summary = json.loads(out.stdout)
     assert summary["trials"] == 2 and summary["model_version"]
-    assert summary["model"] == "multi-avg"  # the robot's default: models/multigrasp-avg.onnx, served beside "multi"
+    assert summary["model"] == manifest.load().default("robot")  # the manifest's robot default (multi-avg)
     assert 0.0 <= summary["success_rate"] <= 1.0
     assert {r["object"] for r in summary["records"]} <= {f"random_urdfs/{i:03d}" for i in range(900, 1000)}

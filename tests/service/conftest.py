@@ -15,12 +15,12 @@ import httpx
 import pytest
 from service_testlib import Running, make_settings, running
 
+from grasp import manifest
 from service.standin import StandinConfig, write_standin_models
 
 REPO = Path(__file__).resolve().parents[2]
-SHIPPED_MODELS = REPO / "models"
+SHIPPED_MODELS = manifest.SHIPPED_MODELS_DIR
 CORNELL = REPO.parent / "shared" / "data" / "cornell-crops"
-MODEL_FILES = ("multigrasp.onnx", "singlegrasp.onnx")
 # About 40 ms per image on one thread here: slow enough to fill a queue from one test client.
 SLOW_STANDIN = StandinConfig(width=64, depth=3)
 N_CORNELL = 4
@@ -28,8 +28,8 @@ N_CORNELL = 4
 
 @pytest.fixture(scope="session")
 def models_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The shipped models when present, else untrained stand-ins."""
-    if all((SHIPPED_MODELS / f).exists() for f in MODEL_FILES):
+    """The shipped models when their manifest is there, else untrained stand-ins."""
+    if manifest.has_manifest(SHIPPED_MODELS):
         return SHIPPED_MODELS
     out = tmp_path_factory.mktemp("standin-models")
     write_standin_models(out)

@@ -1,11 +1,19 @@
-"""Helpers of the service tests: settings for loopback, a service in a thread, reference results, images."""
+"""Helpers of the service tests: settings for loopback, a service in a thread or a process, reference results,
+images."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import io
+import os
+import queue
+import re
+import resource
 import ssl
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -20,12 +28,68 @@ from PIL import Image
 from grasp.framing import frame_to_input
 from grasp.postprocess import grasps_to_json, rank_grasps
 from service.app import Service
-from service.engine import read_model_info
+from service.engine import find_model
 from service.settings import Settings
 
 START_TIMEOUT_S = 60.0
+cached_model = functools.cache(find_model)  # reading a folder's models opens each of them
 STOP_TIMEOUT_S = 30.0
 POLL_S = 0.02
+LISTENING = re.compile(r"listening: HTTP on http://([\d.]+):(\d+) .* gRPC on ([\d.]+):(\d+)")
+
+
+class ServiceProcess:
+    """``python -m service`` on free loopback ports, its log lines collected as they come."""
+
+    def __init__(self, models_dir: Path, file_limit: int | None = None, **env: str) -> None:
+        """``file_limit``: the process's ``RLIMIT_NOFILE``, soft and hard (as ``ulimit -n`` would set it)."""
+
+        def limit_files() -> None:
+            if file_limit is not None:
+                resource.setrlimit(resource.RLIMIT_NOFILE, (file_limit, file_limit))
+
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service", "--models", str(models_dir), "--host", "127.0.0.1",
+             "--http-port", "0", "--grpc-port", "0"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=limit_files,
+            env={**os.environ, "GRASP_WARMUP_RUNS": "1", **env})
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.log: list[str] = []
+        threading.Thread(target=self._pump, daemon=True).start()
+        match = self.wait_for(LISTENING)
+        self.url = f"http://{match.group(1)}:{match.group(2)}"
+        self.grpc_target = f"{match.group(3)}:{match.group(4)}"
+
+    def _pump(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line)
+
+    def wait_for(self, pattern: re.Pattern | str, timeout_s: float = START_TIMEOUT_S) -> re.Match:
+        pattern = re.compile(pattern) if isinstance(pattern, str) else pattern
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            try:
+                line = self.lines.get(timeout=0.1)
+            except queue.Empty:
+                if self.proc.poll() is not None:
+                    break
+                continue
+            self.log.append(line)
+            if m := pattern.search(line):
+                return m
+        raise AssertionError(f"no log line matching {pattern.pattern!r}; log so far:\n{''.join(self.log)}")
+
+    def finish(self, timeout_s: float) -> int:
+        rc = self.proc.wait(timeout_s)
+        while not self.lines.empty():
+            self.log.append(self.lines.get())
+        return rc
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
 
 
 def make_settings(models_dir: Path, **overrides) -> Settings:
@@ -129,10 +193,10 @@ def camera_frame(width: int = 640, height: int = 480, seed: int = 0) -> np.ndarr
     return img
 
 
-def reference_grasps(models_dir: Path, model_file: str, rgb: np.ndarray, scale: float, top_k: int = 5,
+def reference_grasps(models_dir: Path, model: str, rgb: np.ndarray, scale: float, top_k: int = 5,
                      min_score: float = 0.0) -> list[dict]:
-    """What the service should answer, computed here straight from onnxruntime and ``grasp``."""
-    info = read_model_info(models_dir / model_file)
+    """What the service should answer for ``model`` (alias or name), straight from onnxruntime and ``grasp``."""
+    info = cached_model(models_dir, model)
     sess = ort.InferenceSession(str(info.path), providers=["CPUExecutionProvider"])
     net, framing = frame_to_input(rgb, info.input_size, scale)
     rects, scores = sess.run(["rects", "scores"], {"image": net.transpose(2, 0, 1)[None].astype(np.float32)})

@@ -15,6 +15,7 @@ import onnxruntime as ort
 import pytest
 from onnx import TensorProto, helper
 
+from grasp import manifest
 from grasp.onnx_contract import CPU, OUTPUT_NAMES, Placement, ProviderError, open_session, session_options
 from service.engine import (
     Engine,
@@ -26,6 +27,7 @@ from service.engine import (
 )
 from service.errors import ErrorKind, ServiceError
 from service.metrics import Metrics
+from service.standin import write_standin_models
 
 WAIT_S = 30.0
 
@@ -170,6 +172,34 @@ def test_find_models_needs_contract_conforming_files(tmp_path):
     with pytest.raises(ValueError, match="does not follow the ONNX model contract") as info:
         find_models(tmp_path)
     assert "'image'" in str(info.value) and "model_name" in str(info.value)
+
+
+def _ship_standins(store: Path, standins: list[Path], aliases: tuple[str, ...]) -> None:
+    """``standins`` shipped into ``store`` under ``aliases`` (through grasp.manifest.ship, as a recipe ships)."""
+    for path, alias in zip(standins, aliases, strict=True):
+        info = read_model_info(path)
+        entry = {"name": f"{info.name}-v{info.version}", "role": "stand-in", "alias": alias, "version": info.version,
+                 "recipe": "recipes/standin.yaml", "source_commit": "standin"}
+        manifest.ship(store, entry, path, defaults={c: aliases[0] for c in manifest.CONSUMERS})
+
+
+def test_a_store_serves_what_its_manifest_lists_and_refuses_what_disagrees(tmp_path):
+    standins = write_standin_models(tmp_path / "standins")  # multigrasp.onnx, singlegrasp.onnx
+    store = tmp_path / "store"
+    _ship_standins(store, standins, ("multi", "single"))
+    assert [(i.alias, i.path.parent) for i in find_models(store)] == [("multi", store), ("single", store)]
+    stray = store / "multigrasp.onnx"
+    stray.write_bytes(standins[0].read_bytes())
+    with pytest.raises(ValueError, match="multigrasp.onnx not in manifest.json"):
+        find_models(store)
+    stray.unlink()
+    manifest.load(store).path("single").unlink()
+    with pytest.raises(ValueError, match="names files that are not in"):
+        find_models(store)
+    wrong = tmp_path / "wrong"
+    _ship_standins(wrong, standins[1:], ("multi",))  # a single-grasp file listed as "multi"
+    with pytest.raises(ValueError, match="makes it single version .*, the manifest says multi"):
+        find_models(wrong)
 
 
 @pytest.mark.skipif("CUDAExecutionProvider" in ort.get_available_providers(), reason="this onnxruntime has CUDA")

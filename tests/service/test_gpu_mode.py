@@ -60,8 +60,8 @@ def test_batched_io_bound_pool_ranked_answers_match_the_model(batched, models_di
         http_answers = [f.result(TIMEOUT_S) for f in http_futures]
         grpc_answers = [f.result(TIMEOUT_S) for f in grpc_futures]
     for path, grasps in zip(paths, http_answers, strict=True):
-        assert_same_grasps(grasps, reference_grasps(models_dir, "multigrasp.onnx", read_rgb(path), 1.0, top_k=5))
-    want = reference_grasps(models_dir, "multigrasp.onnx", frame, DEFAULT_SCALE, 5)
+        assert_same_grasps(grasps, reference_grasps(models_dir, "multi", read_rgb(path), 1.0, top_k=5))
+    want = reference_grasps(models_dir, "multi", frame, DEFAULT_SCALE, 5)
     for result in grpc_answers:
         assert not result.HasField("error")
         got = [{"center": [g.center.x, g.center.y], "width": g.width, "height": g.height, "angle": g.angle,

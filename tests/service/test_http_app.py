@@ -60,8 +60,8 @@ def _post(client: httpx.Client, data: bytes, ctype: str = "image/jpeg", **params
 # ---------------------------------------------------------------- results
 
 
-@pytest.mark.parametrize("model, model_file", [("multi", "multigrasp.onnx"), ("single", "singlegrasp.onnx")])
-def test_grasps_on_cornell_crops_match_the_model(http, svc, models_dir, cornell_images, model, model_file):
+@pytest.mark.parametrize("model", ["multi", "single"])
+def test_grasps_on_cornell_crops_match_the_model(http, svc, models_dir, cornell_images, model):
     for path in cornell_images:
         r = _post(http, path.read_bytes(), model=model, scale=1, top_k=5)
         assert r.status_code == 200, r.text
@@ -78,7 +78,7 @@ def test_grasps_on_cornell_crops_match_the_model(http, svc, models_dir, cornell_
         assert grasps and all(set(g) == GRASP_KEYS for g in grasps)
         scores = [g["score"] for g in grasps]
         assert scores == sorted(scores, reverse=True)
-        assert_same_grasps(grasps, reference_grasps(models_dir, model_file, read_rgb(path), 1.0, top_k=5))
+        assert_same_grasps(grasps, reference_grasps(models_dir, model, read_rgb(path), 1.0, top_k=5))
 
 
 def test_camera_frame_uses_the_model_scale_and_maps_back(http, models_dir):
@@ -88,14 +88,14 @@ def test_camera_frame_uses_the_model_scale_and_maps_back(http, models_dir):
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["image"] == {"width": 640, "height": 480}
-    want = reference_grasps(models_dir, "multigrasp.onnx", frame, DEFAULT_SCALE, 8)
+    want = reference_grasps(models_dir, "multi", frame, DEFAULT_SCALE, 8)
     assert_same_grasps(body["grasps"], want)
     centres = np.array([g["center"] for g in body["grasps"]])
     # 224 network px at 0.7 cover the central 320x320 of the frame.
     assert np.all(np.abs(centres - [320, 240]) <= 160 + 1e-6)
 
     r = _post(http, data, "image/png", top_k=8, scale=0.5)
-    assert_same_grasps(r.json()["grasps"], reference_grasps(models_dir, "multigrasp.onnx", frame, 0.5, 8))
+    assert_same_grasps(r.json()["grasps"], reference_grasps(models_dir, "multi", frame, 0.5, 8))
 
 
 def test_multipart_upload_equals_raw_body(http, cornell_images):
@@ -130,9 +130,9 @@ def test_grayscale_rgba_and_16_bit_png_are_served(http, models_dir):
         r = _post(http, encode(arr, "PNG"), "image/png", top_k=3)
         assert r.status_code == 200, r.text
         assert r.json()["image"] == {"width": 320, "height": 240}
-    want_gray = reference_grasps(models_dir, "multigrasp.onnx", np.dstack([gray] * 3), DEFAULT_SCALE, 3)
+    want_gray = reference_grasps(models_dir, "multi", np.dstack([gray] * 3), DEFAULT_SCALE, 3)
     assert_same_grasps(_post(http, encode(gray16, "PNG"), "image/png", top_k=3).json()["grasps"], want_gray)
-    want_rgb = reference_grasps(models_dir, "multigrasp.onnx", rgb, DEFAULT_SCALE, 3)
+    want_rgb = reference_grasps(models_dir, "multi", rgb, DEFAULT_SCALE, 3)
     assert_same_grasps(_post(http, encode(rgba, "PNG"), "image/png", top_k=3).json()["grasps"], want_rgb)
 
 

@@ -131,7 +131,7 @@ def test_same_answer_as_computed_here(http, object_models):
 
     from grasp.objects import select_object_grasps
 
-    ref = reference_grasps(object_models, "multigrasp.onnx", _frame(), SCALE, top_k=100)
+    ref = reference_grasps(object_models, "multi", _frame(), SCALE, top_k=100)
     rects = np.array([[*g["center"], g["width"], g["height"], g["angle"]] for g in ref])
     scores = np.array([g["score"] for g in ref])
     dets = ObjectBoxes(BOXES.astype(float) * 2, SCORES.max(1).astype(float), SCORES.argmax(1), tuple(CLASSES))

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from grasp import manifest
 from grasp.geometry import angle_diff, to_corners
 from grasp.postprocess import grasps_to_json
 from sim.cli import main
@@ -147,6 +148,7 @@ def test_service_planner_matches_onnx_planner(world, tiny_model):
     np.testing.assert_allclose(remote, local, atol=1e-6)
     (req,) = handler.seen
     assert req["path"] == "/grasps" and req["type"] == "image/png"
+    assert req["query"]["model"] == [manifest.load().default("sim")]  # the shipped manifest's, "multi" today
     assert float(req["query"]["scale"][0]) == pytest.approx(1.0)
 
 

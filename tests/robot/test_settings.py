@@ -1,0 +1,25 @@
+"""Robot settings: the default model comes from the models' manifest, flags and ROBOT_MODEL override it."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import ValidationError
+
+from grasp import manifest
+from robot.settings import RobotSettings
+
+
+def test_the_default_model_is_the_manifests_robot_default(monkeypatch):
+    monkeypatch.delenv("ROBOT_MODEL", raising=False)
+    assert RobotSettings().model == manifest.load().default("robot") == "multi-avg"
+    assert RobotSettings().stream_settings().model == "multi-avg"  # what the gRPC client asks the service for
+
+
+def test_a_given_model_overrides_the_default_without_a_manifest(monkeypatch, tmp_path):
+    monkeypatch.setattr(manifest, "SHIPPED_MODELS_DIR", tmp_path)  # an installed client: no models/ beside it
+    monkeypatch.setenv("ROBOT_MODEL", "single")
+    assert RobotSettings().model == "single"
+    assert RobotSettings(model="multi").model == "multi"
+    monkeypatch.delenv("ROBOT_MODEL")
+    with pytest.raises(ValidationError, match=r"no model given \(--model, ROBOT_MODEL\) and no model manifest"):
+        RobotSettings()

@@ -1,0 +1,194 @@
+"""The model store's manifest: loading, validation, consumers' defaults, ship, and the shipped store itself."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from grasp import manifest
+from grasp.manifest import Entry, ManifestError, ShipRefused
+
+DEFAULTS = {"service": "multi", "robot": "multi-avg", "sim": "multi"}
+
+
+def _entry(name: str = "multigrasp-v4", alias: str = "multi", **kw) -> Entry:
+    version = name.rsplit("-v", 1)[1]
+    fields = {"role": "grasp", "recipe": "recipes/multigrasp.yaml", "source_commit": "abc123", **kw}
+    return Entry(name=name, alias=alias, file=f"{name}.onnx", version=version, **fields)
+
+
+def _store(folder: Path, entries: list[Entry], defaults: dict | None = None, **extra) -> Path:
+    """A models folder with a file for each entry and a manifest of them."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for e in entries:
+        (folder / e.file).write_bytes(e.name.encode())
+    data = manifest.Manifest(folder, tuple(entries), defaults or DEFAULTS).to_json() | extra
+    (folder / manifest.MANIFEST_NAME).write_text(json.dumps(data))
+    return folder
+
+
+TWO = [_entry(), _entry("multigrasp-v8", "multi-avg")]
+
+
+def test_load_reads_entries_paths_and_defaults(tmp_path):
+    store = manifest.load(_store(tmp_path, TWO))
+    assert [e.name for e in store.entries] == ["multigrasp-v4", "multigrasp-v8"]
+    assert store.path("multi-avg") == tmp_path / "multigrasp-v8.onnx" == store.path(store.entry("multigrasp-v8"))
+    assert [store.default(c) for c in manifest.CONSUMERS] == ["multi", "multi-avg", "multi"]
+    with pytest.raises(KeyError, match="multi, multi-avg"):
+        store.entry("single")
+    with pytest.raises(KeyError, match="unknown consumer 'gui'"):
+        store.default("gui")
+
+
+def test_a_missing_file_is_refused(tmp_path):
+    _store(tmp_path, TWO)
+    (tmp_path / "multigrasp-v8.onnx").unlink()
+    with pytest.raises(ManifestError, match="names files that are not in .*: multigrasp-v8.onnx"):
+        manifest.load(tmp_path)
+
+
+def test_no_manifest_is_file_not_found(tmp_path):
+    assert not manifest.has_manifest(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no model manifest"):
+        manifest.load(tmp_path)
+
+
+@pytest.mark.parametrize("entries, defaults, message", [
+    ([_entry(), _entry("multigrasp-v8", "multi")], {**DEFAULTS, "robot": "multi"}, "duplicate alias 'multi'"),
+    (TWO, {**DEFAULTS, "robot": "multi-fast"}, "robot uses 'multi-fast', which no entry is"),
+    (TWO, {"service": "multi", "sim": "multi"}, "no default for robot"),
+    (TWO, {**DEFAULTS, "gui": "multi"}, "unknown consumer 'gui'"),
+    ([replace(_entry(), file="multigrasp.onnx")], {c: "multi" for c in DEFAULTS}, "not named by version"),
+    ([replace(_entry(), version="5")], {c: "multi" for c in DEFAULTS}, "does not end in its version '-v5'"),
+])
+def test_validation_errors_name_the_problem(tmp_path, entries, defaults, message):
+    with pytest.raises(ManifestError, match=message):
+        manifest.Manifest(tmp_path, tuple(entries), defaults)
+
+
+def test_a_bad_file_is_a_manifest_error(tmp_path):
+    (tmp_path / manifest.MANIFEST_NAME).write_text("{not json")
+    with pytest.raises(ManifestError, match="is not JSON"):
+        manifest.load(tmp_path)
+    _store(tmp_path, TWO, format=2)
+    with pytest.raises(ManifestError, match="format is not 1"):
+        manifest.load(tmp_path)
+    data = json.loads((tmp_path / manifest.MANIFEST_NAME).read_text()) | {"format": 1}
+    data["models"][0]["colour"] = "red"
+    (tmp_path / manifest.MANIFEST_NAME).write_text(json.dumps(data))
+    with pytest.raises(ManifestError, match="colour"):
+        manifest.load(tmp_path)
+
+
+def test_default_alias_reads_the_folders_manifest_else_the_shipped_one(tmp_path):
+    _store(tmp_path / "store", TWO, {**DEFAULTS, "service": "multi-avg"})
+    assert manifest.default_alias("service", tmp_path / "store") == "multi-avg"
+    assert manifest.default_alias("service", tmp_path) == manifest.load().default("service")  # no manifest there
+
+
+def test_ship_copies_lists_and_refuses_to_replace(tmp_path):
+    store = _store(tmp_path / "models", TWO)
+    src = tmp_path / "runs" / "best.onnx"
+    src.parent.mkdir()
+    src.write_bytes(b"v3 single")
+    single = _entry("singlegrasp-v3", "single")
+    shipped = manifest.ship(store, single, src)
+    assert shipped == store / "singlegrasp-v3.onnx" and shipped.read_bytes() == b"v3 single"
+    assert oct(shipped.stat().st_mode & 0o777) == oct(manifest.FILE_MODE)
+    assert manifest.load(store).entry("single") == single
+    with pytest.raises(ShipRefused, match="singlegrasp-v3.onnx is already shipped"):
+        manifest.ship(store, single, src)
+    src.write_bytes(b"v4 single")
+    with pytest.raises(ShipRefused, match="would replace the shipped entry singlegrasp-v3"):
+        manifest.ship(store, _entry("singlegrasp-v4", "single"), src)
+    assert not (store / "singlegrasp-v4.onnx").exists()  # refused: nothing written
+    assert [e.name for e in manifest.load(store).entries] == ["multigrasp-v4", "multigrasp-v8", "singlegrasp-v3"]
+
+
+def test_ship_with_force_replaces_the_alias_and_keeps_the_old_checkpoint(tmp_path):
+    old = _entry("multigrasp-v8", "multi-avg", checkpoint="checkpoints/multigrasp-v8.pt")
+    store = _store(tmp_path / "models", [_entry(), old])
+    (store / "checkpoints").mkdir()
+    (store / old.checkpoint).write_bytes(b"v8 weights")
+    src, ckpt = tmp_path / "v9.onnx", tmp_path / "v9.pt"
+    src.write_bytes(b"v9")
+    ckpt.write_bytes(b"v9 weights")
+    new = _entry("multigrasp-v9", "multi-avg", checkpoint="checkpoints/multigrasp-v9.pt")
+    manifest.ship(store, new, src, checkpoint_file=ckpt, force=True)
+    after = manifest.load(store)
+    assert after.path("multi-avg").read_bytes() == b"v9" and (store / new.checkpoint).read_bytes() == b"v9 weights"
+    assert not (store / "multigrasp-v8.onnx").exists()  # the replaced file leaves the store (git keeps it)
+    assert [(c.name, c.file) for c in after.checkpoints] == [("multigrasp-v8", "checkpoints/multigrasp-v8.pt")]
+    assert sorted(p.name for p in store.glob("*.onnx")) == ["multigrasp-v4.onnx", "multigrasp-v9.onnx"]
+
+
+def test_ship_takes_a_mapping_and_starts_a_store(tmp_path):
+    src = tmp_path / "m.onnx"
+    src.write_bytes(b"m")
+    fields = {"name": "multigrasp-v4", "role": "grasp", "alias": "multi", "version": "4",
+              "recipe": "recipes/multigrasp.yaml", "source_commit": "abc123"}
+    with pytest.raises(ManifestError, match="no default for service"):  # a new store needs every default
+        manifest.ship(tmp_path / "new", fields, src)
+    assert not (tmp_path / "new" / "multigrasp-v4.onnx").exists()
+    manifest.ship(tmp_path / "new", fields, src, defaults={c: "multi" for c in manifest.CONSUMERS})
+    assert manifest.load(tmp_path / "new").entry("multi").file == "multigrasp-v4.onnx"
+    with pytest.raises(ManifestError, match="not a manifest entry"):
+        manifest.ship(tmp_path / "new", {**fields, "colour": "red"}, src)
+
+
+def test_ship_writes_the_manifest_atomically(tmp_path, monkeypatch):
+    store = _store(tmp_path / "models", TWO)
+    before = (store / manifest.MANIFEST_NAME).read_text()
+    src = tmp_path / "s.onnx"
+    src.write_bytes(b"s")
+    real_replace = os.replace
+
+    def fail_on_manifest(a, b):
+        if Path(b).name == manifest.MANIFEST_NAME:
+            raise OSError("disk full")
+        real_replace(a, b)
+
+    monkeypatch.setattr(manifest.os, "replace", fail_on_manifest)
+    with pytest.raises(OSError, match="disk full"):
+        manifest.ship(store, _entry("singlegrasp-v3", "single"), src)
+    assert (store / manifest.MANIFEST_NAME).read_text() == before  # the old manifest, whole
+    assert not list(store.glob(".*.tmp"))  # no temporary file left behind
+
+
+def test_writes_into_a_store_are_refused_outside_ship(tmp_path):
+    store = _store(tmp_path / "models", TWO)
+    for path in (store / "x.onnx", manifest.SHIPPED_MODELS_DIR / "x.onnx",
+                 manifest.SHIPPED_MODELS_DIR / "checkpoints" / "x.pt"):
+        with pytest.raises(ManifestError, match="is in the model store .*ship"):
+            manifest.refuse_store_write(path)
+    manifest.refuse_store_write(tmp_path / "runs" / "x.onnx")  # anywhere else is fine
+
+
+def test_the_shipped_defaults_are_todays():
+    """The acceptance of the store: users get the models they got before it."""
+    store = manifest.load()
+    assert dict(store.defaults) == {"service": "multi", "robot": "multi-avg", "sim": "multi"}
+    assert {e.alias: e.name for e in store.entries} == {
+        "multi": "multigrasp-v4", "multi-avg": "multigrasp-v8", "single": "singlegrasp-v3", "objdet": "objdet-v6"}
+
+
+def test_the_shipped_store_matches_its_files():
+    """Every shipped file is there, named by version, and its ONNX metadata agrees with its entry."""
+    pytest.importorskip("onnxruntime")
+    from service.engine import find_models, read_model_info
+
+    store = manifest.load()  # every named file (models, checkpoints) exists
+    assert sorted(p.name for p in store.models_dir.glob("*.onnx")) == sorted(e.file for e in store.entries)
+    kept = {e.checkpoint for e in store.entries if e.checkpoint} | {c.file for c in store.checkpoints}
+    on_disk = {str(p.relative_to(store.models_dir)) for p in (store.models_dir / "checkpoints").glob("*.pt")}
+    assert on_disk == kept  # no checkpoint the manifest does not explain
+    for e in store.entries:
+        info = read_model_info(store.path(e))  # the ONNX metadata, as the service reads it
+        assert (info.alias, info.version) == (e.alias, e.version), e.name
+        assert e.figures.get("doc", "").startswith("docs/") and len(e.source_commit) == 40
+    assert [i.path for i in find_models(store.models_dir)] == [store.path(e) for e in store.entries]
