@@ -31,6 +31,7 @@ import numpy as np
 from reports import write_sheet
 from tqdm import tqdm
 
+from grasp import manifest
 from grasp.evaluation.detection import class_ap, no_false_found_threshold, per_class_thresholds
 from grasp.framing import DEFAULT_SCALE, scale_for
 from grasp.objdet_post import NMS_CLASS, NMS_MODES, OnnxObjectDetector
@@ -221,7 +222,7 @@ def _join(res: dict, reports: list[Path]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--detector", default="models/objdet.onnx")
+    ap.add_argument("--detector", default=str(manifest.load().path("objdet")), help="default: the shipped objdet")
     ap.add_argument("--config", default="robot/configs/sim_fixed_camera.yaml")
     ap.add_argument("--start", type=int, default=VALIDATION_TOOL_SCENE_START)
     ap.add_argument("--scenes", type=int, default=150)

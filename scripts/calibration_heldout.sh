@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
-MODEL=${MODEL:-models/multigrasp.onnx} OUT=${OUT:-docs/figures/calibration-heldout}
+MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-docs/figures/calibration-heldout}
 runs=runs/$(basename "$OUT")
 for s in "${seeds[@]}"; do
   "$PY" -m sim calibrate --model "$MODEL" --objects 900-999 --physics randomised --seed "$s" \

@@ -6,7 +6,7 @@ frame's edge, then applies the no-false-found rule per class
 (:func:`grasp.evaluation.detection.per_class_thresholds`) on the scenes before ``--split`` and reports, at
 those thresholds, the recall on both parts and the false "found" on the scenes from ``--split`` on.
 
-``python loadtest/tools_cell_detect.py --detector models/objdet.onnx --start 50000 --scenes 1200 --detections
+``python loadtest/tools_cell_detect.py --detector models/objdet-v6.onnx --start 50000 --scenes 1200 --detections
 --out runs/edge/validation-1200.json``, then
 ``python scripts/edge_margin.py runs/edge/validation-1200.json --out docs/objects/edge-margin-validation.json``
 """

@@ -16,7 +16,7 @@ done
 data+=(../shared/data/cornell-crops) repeat+=(1)
 mkdir -p "$run"
 # the shipped weights with their opening scale and score map dropped: validation during training measures raw outputs
-"$PY" -m grasp_cli calibrate --checkpoint "${INIT:-models/checkpoints/multigrasp.pt}" --reset \
+"$PY" -m grasp_cli calibrate --checkpoint "${INIT:-models/checkpoints/multigrasp-v4.pt}" --reset \
     --out "$run/init.pt" > /dev/null
 "$PY" -m grasp_cli train --model multigrasp --init "$run/init.pt" --data "${data[@]}" --data-repeat "${repeat[@]}" \
     --lr 3e-4 --epochs 2 --warmup-epochs 0.1 --augment '{"scale_range": [0.6, 1.6]}' \

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Multi-grasp v7 (docs/SIM.md, "v7"): the shipped v4 weights exported averaged over the eight symmetries of the
-# input (grasp export --symmetries), as models/multigrasp-avg.onnx beside the plain v4 (served as "multi-avg").
+# input (grasp export --symmetries), as $RUN/multigrasp-avg.onnx beside the plain v4 (served as "multi-avg"; v8
+# replaced it in models/, and models/ is written only by a recipe's ship stage).
 # No training.  1. the choice on validation objects 800-899 (seeds 100-102): v4, four and eight symmetries;
 # 2. the score calibrated on validation trials (seed 101), as v4's was; 3. held out (objects 900-999, seeds 1-4):
 # the simulation beside v4 and the mask heuristic, and the calibration.  About 45 min on 2 cores.
@@ -20,17 +21,17 @@ evaluate() {  # NAME MODEL OBJECTS SEED BASELINES OUT SINGLE CLUTTER
 }
 side_by_side() {  # V7_RUN V7_BASELINES V4_RUN V4_BASELINES SINGLE CLUTTER: held out, seeds 1-4, two lanes
   for s in 1 2 3 4; do
-    evaluate multigrasp-v7 models/multigrasp-avg.onnx 900-999 "$s" "$2" "$1-s$s" "$5" "$6" &
-    evaluate multigrasp-v4 models/multigrasp.onnx 900-999 "$s" "$4" "$3-s$s" "$5" "$6"
+    evaluate multigrasp-v7 "$RUN/multigrasp-avg.onnx" 900-999 "$s" "$2" "$1-s$s" "$5" "$6" &
+    evaluate multigrasp-v4 models/multigrasp-v4.onnx 900-999 "$s" "$4" "$3-s$s" "$5" "$6"
     wait
   done
 }
 for stage in "${stages[@]}"; do case $stage in
 choose)
-  export_ models/checkpoints/multigrasp.pt "$RUN/multigrasp-sym8.onnx" all
-  export_ models/checkpoints/multigrasp.pt "$RUN/multigrasp-sym4.onnx" h,v,hv
+  export_ models/checkpoints/multigrasp-v4.pt "$RUN/multigrasp-sym8.onnx" all
+  export_ models/checkpoints/multigrasp-v4.pt "$RUN/multigrasp-sym4.onnx" h,v,hv
   for s in 100 101 102; do
-    evaluate v4 models/multigrasp.onnx 800-899 "$s" heuristic "$RUN/val-v4-s$s" 120 30 &
+    evaluate v4 models/multigrasp-v4.onnx 800-899 "$s" heuristic "$RUN/val-v4-s$s" 120 30 &
     evaluate sym8 "$RUN/multigrasp-sym8.onnx" 800-899 "$s" none "$RUN/val-sym8-s$s" 120 30
     wait
     evaluate sym4 "$RUN/multigrasp-sym4.onnx" 800-899 "$s" none "$RUN/val-sym4-s$s" 120 30
@@ -39,13 +40,13 @@ choose)
 calibrate)
   "$PY" -m sim calibrate --model "$RUN/multigrasp-sym8.onnx" --objects 800-899 --seed 101 --single 100 --clutter 20 \
       --ranks 5 --out "$RUN/calibration-val" --quiet > /dev/null
-  "$PY" -m grasp_cli calibrate --checkpoint models/checkpoints/multigrasp.pt \
-      --trials "$RUN/calibration-val/trials.json" --out models/checkpoints/multigrasp-avg.pt
-  export_ models/checkpoints/multigrasp-avg.pt models/multigrasp-avg.onnx all ;;
+  "$PY" -m grasp_cli calibrate --checkpoint models/checkpoints/multigrasp-v4.pt \
+      --trials "$RUN/calibration-val/trials.json" --out "$RUN/multigrasp-avg.pt"
+  export_ "$RUN/multigrasp-avg.pt" "$RUN/multigrasp-avg.onnx" all ;;
 heldout)
   side_by_side "$RUN/heldout-v7" none "$RUN/heldout-v4" heuristic 30 5
   "$PY" scripts/sim_table.py "$RUN"/heldout-*-s[1-4] --out docs/figures/sim-compare-v7.json
-  MODEL=models/multigrasp-avg.onnx OUT=docs/figures/calibration-heldout-v7 bash scripts/calibration_heldout.sh ;;
+  MODEL="$RUN/multigrasp-avg.onnx" OUT=docs/figures/calibration-heldout-v7 bash scripts/calibration_heldout.sh ;;
 clutter)
   side_by_side "$RUN/clutter20" heuristic "$RUN/clutter20-v4" none 0 20
   "$PY" scripts/sim_table.py "$RUN"/clutter20-*s[1-4] --out docs/figures/sim-clutter20-v7.json ;;

@@ -3,7 +3,7 @@
 # scene is shifted toward the frame's edge, keeping the tools it cuts (sim.cell.tool_frames --edge-shift-m),
 # with fresh unshifted cell frames and top-down scenes beside them so that it keeps what v4 learned; then v4's
 # per-class no-false-found thresholds chosen on the same validation tool scenes (50000-50599), and the held-out
-# cell-frame figures. Starts from models/checkpoints/objdet-v4.pt (v4); v5's checkpoint is models/checkpoints/objdet.pt (v6 shares it).
+# cell-frame figures. Starts from models/checkpoints/objdet-v4.pt (v4); v5's checkpoint is models/checkpoints/objdet-v6.pt (v6 shares it).
 # Usage: scripts/objdet_v5.sh [TIME_LIMIT_S=1800] [THREADS=2]   (about 20 min of data on 2 cores, then training)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,7 +32,7 @@ wait
 #    600 fresh validation scenes 50600-51199: false found and recall there at those thresholds, as for v4 in
 #    docs/objects/edge-margin-validation.json (its first row), so v5 is chosen against v4 on validation only
 PYTHON=$PY bash scripts/validate_detector.sh "$RUN/objdet.onnx" "$RUN" v5 5
-# 4. the held-out scenes' cell frames (the figures); shipping is a separate step: cp "$RUN/objdet-v5.onnx"
-#    models/objdet.onnx and "$RUN/train/best.pt" models/checkpoints/objdet.pt
+# 4. the held-out scenes' cell frames (the figures); shipping is a separate step, through
+#    grasp.manifest.ship (models/ is written by nothing else)
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet-v5.onnx" --start 100000 --scenes 200 --quiet \
     --out docs/objects/detector-v5-cell-heldout.json --sheet docs/objects/detector-v5-cell-heldout.png > /dev/null

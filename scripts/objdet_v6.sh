@@ -14,7 +14,7 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python}
 LIMIT=${1:-2400}
 THREADS=${2:-2}
-CKPT=models/checkpoints/objdet.pt  # v5's weights (v5 and v6 share them)
+CKPT=models/checkpoints/objdet-v6.pt  # v5's weights (v5 and v6 share them)
 if [ -n "${FINETUNE:-}" ]; then
   RUN=runs/objdet6-ft TAG=v6-finetuned
   DATA=runs/objdet5  # v5's data folders, extended
@@ -47,7 +47,7 @@ fi
 #    them: recall and false found there at those thresholds (v5's: docs/objects/detector-v5-fresh-validation.json)
 PYTHON=$PY bash scripts/validate_detector.sh "$RUN/objdet.onnx" "$RUN" "$TAG" 6
 [ -n "${FINETUNE:-}" ] && exit 0
-# 4. the held-out scenes' cell frames (the figures); shipping is a separate step: cp "$RUN/objdet-v6.onnx"
-#    models/objdet.onnx (the checkpoint stays models/checkpoints/objdet.pt)
+# 4. the held-out scenes' cell frames (the figures); shipping is a separate step, through
+#    grasp.manifest.ship (models/objdet-v6.onnx; its checkpoint models/checkpoints/objdet-v6.pt)
 nice -n 10 "$PY" loadtest/tools_cell_detect.py --detector "$RUN/objdet-v6.onnx" --start 100000 --scenes 200 --quiet \
     --out docs/objects/detector-v6-cell-heldout.json --sheet docs/objects/detector-v6-cell-heldout.png > /dev/null

@@ -12,7 +12,7 @@ TRIALS=${TRIALS:-30}
 mkdir -p "$out"
 for k in "${scales[@]}"; do
   dir="$out/models-$k"; mkdir -p "$dir"
-  cp models/objdet.onnx models/singlegrasp.onnx "$dir/"
+  cp models/objdet-v6.onnx models/singlegrasp-v3.onnx "$dir/"  # no manifest: the service serves every *.onnx
   "$PY" -m grasp_cli calibrate --checkpoint "$ckpt" --opening-scale "$k" --out "$dir/multigrasp.pt" > /dev/null
   "$PY" -m grasp_cli export "$dir/multigrasp.pt" --out "$dir/multigrasp.onnx" --version "sweep-$k" > /dev/null
   "$PY" -m service --models "$dir" --grpc-port 50992 --http-port 18992 --host 127.0.0.1 > "$out/service-$k.log" 2>&1 &

@@ -12,7 +12,7 @@ PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
 TRIALS=${TRIALS:-30}
 mkdir -p runs/robot-cell runs/models-v3
-cp models/objdet.onnx models/singlegrasp.onnx runs/models-v3/
+cp models/objdet-v6.onnx models/singlegrasp-v3.onnx runs/models-v3/  # no manifest: every *.onnx is served
 git show cd1e33f:models/multigrasp.onnx > runs/models-v3/multigrasp.onnx
 SETS=${SETS:-"shipped:models v3:runs/models-v3:multi"}  # name:folder[:model the robot asks for, default its own]
 SUMMARY=${SUMMARY:-docs/figures/robot-pick-sim.json}

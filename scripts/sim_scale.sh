@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
-MODEL=${MODEL:-models/multigrasp.onnx} OUT=${OUT:-docs/figures/sim-scale.json}
+MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-docs/figures/sim-scale.json}
 runs=runs/$(basename "$OUT" .json)
 for k in 0.5 2.0; do
   for s in "${seeds[@]}"; do

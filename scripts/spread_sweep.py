@@ -5,7 +5,7 @@ deviation (then calibrated as the checkpoint says), so a grasp the views disagre
 averaged net in torch (``grasp.models.multigrasp.SymmetryAveraged``), executes the top grasp for each beta on the
 same validation scenes (objects 800-899) and prints single-object and clutter attempt success; beta 0 is v7.
 
-Usage: python scripts/spread_sweep.py OUT [--checkpoint models/checkpoints/multigrasp-avg.pt] [--seed 100]
+Usage: python scripts/spread_sweep.py OUT [--checkpoint models/checkpoints/multigrasp-v8.pt] [--seed 100]
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
     ap.add_argument("--checkpoint", type=Path, default=Path(__file__).resolve().parents[1]
-                    / "models" / "checkpoints" / "multigrasp-avg.pt")
+                    / "models" / "checkpoints" / "multigrasp-v8.pt")
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--betas", type=float, nargs="+", default=[0.0, 0.5, 1.0, 2.0])
     args = ap.parse_args()

@@ -8,7 +8,7 @@
 # calibrated on validation trials (objects 800-899, seed 101).
 #   round 8 (shipped): v7 proposes (models/checkpoints/multigrasp-v7.pt) on 1,000 scenes of training objects
 #            0-799, v4's weights fine-tuned, data seed 6
-#   round 9 (not shipped): the tools -- v8 proposes (models/checkpoints/multigrasp-avg.pt) on 600 scenes of
+#   round 9 (not shipped): the tools -- v8 proposes (models/checkpoints/multigrasp-v8.pt) on 600 scenes of
 #            procedural tools executed with the cell's fingers (a 16 mm closed gap, 6 mm above the table), the
 #            camera 0.45-0.55 m up (the cell's 0.30 m fits no long tool in the generator's view), v8's weights
 #            fine-tuned, data seed 7; stage validate: v9, then v8, in the cell on its validation tool scenes
@@ -27,9 +27,9 @@ shift
 stages=("$@"); [ ${#stages[@]} -gt 0 ] || stages=(generate train finish choose heldout)
 run=runs/v$version data=runs/sim-onpolicy-v$version
 case $version in
-8) prev=7 proposer_checkpoint=models/checkpoints/multigrasp-v7.pt init=models/checkpoints/multigrasp.pt seed=6
+8) prev=7 proposer_checkpoint=models/checkpoints/multigrasp-v7.pt init=models/checkpoints/multigrasp-v4.pt seed=6
    folders=("$data:2") scenes=(--scenes 1000 --min-objects 1 --max-objects 5 --objects 0-799) ;;
-9) prev=8 proposer_checkpoint=models/checkpoints/multigrasp-avg.pt init=models/checkpoints/multigrasp-avg.pt seed=7
+9) prev=8 proposer_checkpoint=models/checkpoints/multigrasp-v8.pt init=models/checkpoints/multigrasp-v8.pt seed=7
    folders=("$data:2") scenes=(--scenes 600 --min-objects 1 --max-objects 4 --tools 1.0 --closed-gap 0.016
    --tip-clearance 0.006 --camera-height 0.45-0.55) ;;
 *) echo "no on-policy round $version (8 or 9)" >&2; exit 2 ;;
@@ -77,7 +77,10 @@ clutter)
   side_by_side clutter20 heuristic none 0 20
   "$PY" scripts/sim_table.py "$run"/clutter20-v*-s[1-4] --out "$run/clutter20.json" ;;
 validate)  # the shipped models with this round's multi-avg, then the shipped ones (each skipped once it has run)
-  mkdir -p "$run/models" && cp -r models/. "$run/models/" && cp "$run/multigrasp-avg.onnx" "$run/models/"
+  # the shipped files but multi-avg, no manifest (the service serves every *.onnx of such a folder)
+  mkdir -p "$run/models" && cp $("$PY" -c "from grasp import manifest; s = manifest.load()
+print(' '.join(str(s.path(e)) for e in s.entries if e.alias != 'multi-avg'))") "$run/models/"
+  cp "$run/multigrasp-avg.onnx" "$run/models/"
   for v in "$version:$run/models" "$prev:models"; do
     out=$run/validate-v${v%%:*}
     [ -s "$out.json" ] || bash scripts/multigrasp_validate.sh "${v#*:}" "$out" > "$out.json"

@@ -3,7 +3,7 @@
 # (successes +1, failures -1) mixed with the Cornell crops; then its opening scale chosen and its score calibrated
 # on validation objects only (scripts/multigrasp_finish.sh).  About 1 h 15 min on 2 cores (training 55 min).
 # Usage: bash scripts/train_v4.sh [SEED]       (from any directory)
-# Writes runs/v4/multigrasp-sSEED/ and, for seed 0, models/multigrasp.onnx + models/checkpoints/multigrasp.pt.
+# Writes runs/v4/multigrasp-sSEED/ (models/ is written only by a recipe's ship stage: grasp.manifest.ship).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -14,7 +14,4 @@ run=runs/v4/multigrasp-s$seed
     --lr 5e-4 --epochs 3 --warmup-epochs 0.1 --augment '{"scale_range": [0.6, 1.6]}' \
     --threads "${THREADS:-1}" --seed "$seed" --out "$run"
 bash scripts/multigrasp_finish.sh "$run" 4
-if [ "$seed" = 0 ]; then
-  cp "$run/calibrated.pt" models/checkpoints/multigrasp.pt
-  cp "$run/multigrasp.onnx" models/multigrasp.onnx
-fi
+echo "wrote $run/multigrasp.onnx and $run/calibrated.pt (shipping: grasp recipe run recipes/multigrasp.yaml)"
