@@ -71,7 +71,9 @@ def baxter_urdf(cache_dir: Path | None = None, closed_gap: float = URDF_CLOSED_G
     try:
         src = Path(importlib.metadata.distribution("example-robot-data").locate_file(URDF_IN_WHEEL))
     except importlib.metadata.PackageNotFoundError as e:
-        raise RobotError("the simulated Baxter needs PyPI's example-robot-data (pip install example-robot-data)") from e
+        raise RobotError(
+            "the simulated Baxter needs PyPI's example-robot-data (the sim extra: pip install '.[sim]')"
+        ) from e
     if not src.exists():
         raise RobotError(f"baxter URDF missing from example-robot-data: {src}")
     root = src.parent.parent

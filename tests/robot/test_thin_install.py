@@ -118,6 +118,6 @@ def test_dry_run_pick_against_the_real_service(thin_venv, service_target, tmp_pa
 
 def test_sim_names_the_extra_it_needs(thin_venv):
     config = _installed_config(thin_venv)
-    out = _run(thin_venv, "robot", "pick", "--sim", "--config", config, "--service", "127.0.0.1:1")
+    out = _run(thin_venv, "robot", "pick", "--sim", "--config", config, "--service", "127.0.0.1:1", "--model", "multi")
     assert out.returncode == EXIT_CONFIG, out.stderr[-3000:]
     assert SIM_EXTRA in out.stderr
