@@ -13,8 +13,9 @@ from typing import Literal
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-# The shipped models: the repository's models/ folder, found from this package, not the CWD.
-DEFAULT_MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+from grasp import manifest
+
+DEFAULT_MODELS_DIR = manifest.SHIPPED_MODELS_DIR  # the repository's models/, found from the package, not the CWD
 MIB = 1024 * 1024
 CPU_COUNT = os.cpu_count() or 1
 # Engine settings a GPU provider gets unless they are set (docs/SERVICE.md "Execution providers"): two
@@ -33,11 +34,14 @@ class Settings(BaseSettings):
     host: str = Field("0.0.0.0", description="address both servers bind")
     http_port: int = Field(8000, ge=0, le=65535, description="HTTP port (0: any free port)")
     grpc_port: int = Field(50051, ge=0, le=65535, description="gRPC port (0: any free port)")
-    models_dir: Path = Field(DEFAULT_MODELS_DIR, description="folder of the ONNX models")
+    models_dir: Path = Field(DEFAULT_MODELS_DIR, description="folder of the ONNX models (those its manifest.json "
+                             "lists; without one, every *.onnx)")
     log_level: str = "INFO"
 
     # Request defaults and limits
-    default_model: str = Field("multi", description="model used when a request names none")
+    default_model: str | None = Field(
+        None, description="model used when a request names none; None: the service default of models_dir's "
+        "manifest, else of the shipped one (models/manifest.json: multi)")
     default_top_k: int = Field(5, ge=1)
     max_top_k: int = Field(100, ge=1)
     default_scale: float | None = Field(
@@ -72,6 +76,15 @@ class Settings(BaseSettings):
         "worker", description="where grasps are ranked: in the inference worker (CPU default) or on the "
         "decode_threads pool, so a GPU worker goes straight back to its next batch")
     trt_cache_dir: Path | None = Field(None, description="TensorRT engine and timing cache folder")
+
+    @model_validator(mode="after")
+    def _manifest_default_model(self) -> Settings:
+        if self.default_model is None:
+            try:
+                self.default_model = manifest.default_alias("service", self.models_dir)
+            except FileNotFoundError as e:
+                raise ValueError(f"default_model is not set (GRASP_DEFAULT_MODEL) and {e}") from None
+        return self
 
     @model_validator(mode="after")
     def _gpu_engine_defaults(self) -> Settings:

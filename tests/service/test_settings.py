@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 from pydantic import ValidationError
 
+from grasp import manifest
 from service.__main__ import parse_args
 from service.settings import DEFAULT_MODELS_DIR, GPU_ENGINE_DEFAULTS, Settings
 
@@ -18,6 +20,24 @@ def test_defaults(monkeypatch, tmp_path):
     s = Settings()
     assert (s.http_port, s.grpc_port) == (8000, 50051)
     assert s.models_dir == DEFAULT_MODELS_DIR == REPO / "models"
+
+
+def test_the_default_model_comes_from_the_manifest(monkeypatch, tmp_path):
+    monkeypatch.delenv("GRASP_DEFAULT_MODEL", raising=False)
+    assert Settings().default_model == manifest.load().default("service") == "multi"
+    assert Settings(models_dir=tmp_path).default_model == "multi"  # no manifest there: the shipped one's
+    store = tmp_path / "store"  # a store of its own, whose service default is "single"
+    store.mkdir()
+    (store / "singlegrasp-v3.onnx").write_bytes(b"")
+    single = manifest.Entry("singlegrasp-v3", "single-grasp", "single", "singlegrasp-v3.onnx", "3",
+                            "recipes/singlegrasp.yaml", "abc123")
+    own = manifest.Manifest(store, (single,), {c: "single" for c in manifest.CONSUMERS})
+    (store / manifest.MANIFEST_NAME).write_text(json.dumps(own.to_json()))
+    assert Settings(models_dir=store).default_model == "single"  # the folder's own manifest
+    assert Settings(models_dir=store, default_model="multi-avg").default_model == "multi-avg"
+    monkeypatch.setattr(manifest, "SHIPPED_MODELS_DIR", tmp_path / "none")  # an install without models/
+    with pytest.raises(ValidationError, match=r"default_model is not set \(GRASP_DEFAULT_MODEL\)"):
+        Settings(models_dir=tmp_path)
 
 
 def test_environment_and_command_line(monkeypatch):
