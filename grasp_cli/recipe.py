@@ -1,22 +1,26 @@
 """``grasp recipe``: run a model's recipe (``recipes/*.yaml``) stage by stage, resuming after the last finished one.
 
 Each stage writes ``RUN/STAGE/done.json`` (its outputs, the hash of its settings and of every earlier stage's,
-its time); a rerun skips a stage whose marker matches and reruns it, and every stage after it, when the
-settings changed.  ``--smoke``: the recipe's shortened run (its ``smoke`` overrides; tiny data, minutes).
-Nothing is written into ``models/`` unless ``--ship`` is given, and the ship stage never replaces a shipped
-model without ``--force``.  The user guide: docs/RECIPES.md.
+its time); a rerun skips a stage whose marker matches and reruns it afresh, and every stage after it, when the
+settings changed.  A stage interrupted before its marker resumes from what it left (training from ``last.pt``,
+generation and evaluation scene by scene).  ``--smoke``: the recipe's shortened run (its ``smoke`` overrides;
+tiny data, minutes).  Nothing is written into ``models/`` unless ``--ship`` is given, and the ship stage never
+replaces a shipped model without ``--force``.  The user guide: docs/RECIPES.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
 
 from grasp_cli.recipe_spec import Recipe, RecipeError, load_recipe
 from grasp_cli.recipe_stages import DONE, Context, StageError
+
+STARTED = "started"  # RUN/STAGE/started: the settings hash a stage began with (its partial work resumes with it)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -69,10 +73,12 @@ def run_recipe(recipe: Recipe, run: Path, smoke: bool = False, from_stage: str |
     last = _index(names, until, "--until", len(names) - 1)
     if "ship" in names and not ship:
         last = min(last, names.index("ship") - 1)
-    if smoke and ship:
-        raise RecipeError("a smoke run never ships: its model is a few steps trained")
+    models_dir = models_dir or recipe.root / "models"
+    if smoke and ship and models_dir.resolve() == (recipe.root / "models").resolve():
+        raise RecipeError("a smoke run never ships into models/ (its model is a few steps trained); "
+                          "give --models-dir to try the ship stage elsewhere")
     digests = recipe.digests(smoke)
-    ctx = Context(recipe, run, smoke, models_dir=models_dir or recipe.root / "models", force=force)
+    ctx = Context(recipe, run, smoke, models_dir=models_dir, force=force)
     run.mkdir(parents=True, exist_ok=True)
     stale = False
     for i, stage in enumerate(recipe.stages[: last + 1]):
@@ -87,8 +93,12 @@ def run_recipe(recipe: Recipe, run: Path, smoke: bool = False, from_stage: str |
             raise RecipeError(f"--from {from_stage}: stage {stage.kind} before it has not finished with these "
                               "settings; run without --from")
         stale = True
-        (run / stage.kind / DONE).unlink(missing_ok=True)
-        reason = "settings changed" if marker else "not run yet"
+        started = run / stage.kind / STARTED
+        if marker is not None or (started.is_file() and started.read_text() != digests[stage.kind]):
+            shutil.rmtree(run / stage.kind)  # finished or begun with other settings, or rerun by --from: afresh
+        started.parent.mkdir(parents=True, exist_ok=True)
+        started.write_text(digests[stage.kind])
+        reason = ("rerun" if fresh else "settings changed") if marker else "not run yet, or resumed"
         print(f"{head}: running ({reason}) ...", flush=True)
         t0 = time.perf_counter()
         ctx.stage = stage.kind

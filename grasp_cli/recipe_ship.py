@@ -1,8 +1,9 @@
-"""The ship stage: the run's exported model into the models folder through ``grasp.manifest.ship``.
+"""The ship stage: the run's exported model (and checkpoint) into the models folder through ``grasp.manifest.ship``.
 
-``grasp.manifest.ship`` names the file by version, records it in the manifest and refuses to replace a shipped
-file or entry unless forced; this stage adds one rule of its own: a model the recipe's choose stage did not
-choose on validation is not shipped unless forced.
+``grasp.manifest.ship`` names the file by version, lists it in the manifest and refuses to replace a shipped file
+or entry unless forced.  Before it, this stage checks what the service will check (the file's metadata makes it
+the entry's alias and version), and one rule of its own: a model that the recipe's choose stage did not choose on
+validation is not shipped unless forced.
 """
 
 from __future__ import annotations
@@ -22,18 +23,28 @@ def source_commit(root: Path) -> str:
 
 
 def ship_model(ctx: Context, s: dict[str, Any]) -> dict:
-    """Ship ``ctx.onnx()`` as role ``s["role"]`` / alias ``s["alias"]``; returns where it went."""
-    try:
-        from grasp import manifest
-    except ImportError:
-        raise RecipeError("the ship stage needs grasp.manifest (models/manifest.json), which is not here yet") from None
+    """Ship ``ctx.onnx()`` as ``s["role"]`` / ``s["alias"]`` (``figures``: headline figures; ``checkpoint: false``:
+    no checkpoint kept; ``defaults``: consumers' new defaults); returns where it went."""
+    from grasp import manifest
+    from service.engine import read_model_info
+
     choice = ctx.outputs.get("choose")
     if choice and choice["chosen"] != choice["candidate"] and not ctx.force:
         raise RecipeError(f"the choose stage preferred {choice['chosen']} on validation ({choice['choice']}); "
                           "not shipping this run's model without --force")
-    recipe = ctx.recipe
-    entry = {"name": f"{recipe.model}-v{recipe.version}", "version": recipe.version,
-             "recipe": str(recipe.path.resolve().relative_to(recipe.root)),
-             "source_commit": source_commit(recipe.root), **s}
-    shipped = manifest.ship(ctx.models_dir, entry, Path(ctx.onnx()), force=ctx.force)
-    return {"shipped": str(shipped), "models_dir": str(ctx.models_dir), "figures": []}
+    recipe, onnx = ctx.recipe, Path(ctx.onnx())
+    name = f"{recipe.model}-v{recipe.version}"
+    info = read_model_info(onnx)
+    if (info.alias, info.version) != (s["alias"], recipe.version):
+        raise RecipeError(f"{onnx}: its metadata makes it {info.alias} version {info.version}, the ship stage "
+                          f"says {s['alias']} version {recipe.version}")
+    checkpoint = ctx.latest("checkpoint") if s.get("checkpoint", True) else None
+    entry = {"name": name, "role": s["role"], "alias": s["alias"], "version": recipe.version,
+             "recipe": str(recipe.path.resolve().relative_to(recipe.root)), "source_commit": source_commit(recipe.root),
+             "checkpoint": f"checkpoints/{name}.pt" if checkpoint else "", "figures": dict(s.get("figures") or {})}
+    try:
+        shipped = manifest.ship(ctx.models_dir, entry, onnx, checkpoint_file=Path(checkpoint) if checkpoint else None,
+                                defaults=s.get("defaults"), force=ctx.force)
+    except manifest.ShipRefused as e:
+        raise RecipeError(f"{e}; rerun with --force to replace it") from None
+    return {"shipped": str(shipped), "manifest": str(ctx.models_dir / manifest.MANIFEST_NAME), "figures": []}

@@ -45,7 +45,7 @@ stages:
     symmetries: all
     trials: {objects: validation, seed: 101, single: 100, clutter: 20, ranks: 5}
     smoke:
-      trials: {objects: validation, seed: 101, single: 6, clutter: 0, ranks: 3}
+      trials: {objects: validation, seed: 102, single: 8, clutter: 0, ranks: 3}  # a Platt fit needs spread
   export:
     file: multigrasp-avg.onnx
     symmetries: all
@@ -58,7 +58,7 @@ stages:
     clutter: 30
     baselines: none
     physics: randomised
-    smoke: {seeds: [100], single: 2, clutter: 0}
+    smoke: {seeds: [100], single: 2, clutter: 1}
   evaluate:
     objects: held-out
     seeds: [1, 2, 3, 4]

@@ -103,3 +103,32 @@ def test_from_needs_the_earlier_stages_finished(tmp_path):
     proc = grasp("recipe", "run", str(copy_recipe(tmp_path)), "--from", "export", "--out", str(tmp_path / "run"),
                  cwd=tmp_path)
     assert proc.returncode == 2 and "stage train before it has not finished" in proc.stderr
+
+
+@pytest.mark.slow
+@needs_data
+def test_the_ship_stage_lists_the_model_and_refuses_to_replace_it_unless_forced(tmp_path):
+    from grasp import manifest
+
+    def every_default(raw):
+        raw["stages"]["ship"]["defaults"] = {"service": "multi", "robot": "multi", "sim": "multi"}
+
+    recipe, run, store = copy_recipe(tmp_path, every_default), tmp_path / "run", tmp_path / "store"
+    refused = grasp("recipe", "run", str(recipe), "--smoke", "--ship", cwd=tmp_path)
+    assert refused.returncode == 2 and "never ships into models/" in refused.stderr
+    first = grasp("recipe", "run", str(recipe), "--smoke", "--ship", "--models-dir", str(store), "--out", str(run),
+                  cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-3000:]
+    entry = manifest.load(store).entry("multi")
+    assert (entry.name, entry.file, entry.version) == ("multigrasp-v4", "multigrasp-v4.onnx", "4")
+    assert entry.recipe == "recipes/multigrasp.yaml" and (store / entry.checkpoint).is_file()
+    assert (store / entry.file).read_bytes() == (run / "export" / "multigrasp.onnx").read_bytes()
+
+    again = grasp("recipe", "run", str(recipe), "--smoke", "--ship", "--from", "ship", "--models-dir", str(store),
+                  "--out", str(run), cwd=tmp_path)
+    assert again.returncode == 2 and "multigrasp-v4.onnx is already shipped" in again.stderr
+    assert "--force" in again.stderr
+    forced = grasp("recipe", "run", str(recipe), "--smoke", "--ship", "--force", "--from", "ship",
+                   "--models-dir", str(store), "--out", str(run), cwd=tmp_path)
+    assert forced.returncode == 0, forced.stderr[-3000:]
+    assert [e.name for e in manifest.load(store).entries] == ["multigrasp-v4"]
