@@ -37,6 +37,7 @@ import io
 import json
 import os
 import re
+import resource
 import secrets
 import signal
 import ssl
@@ -168,13 +169,22 @@ def _verify(tls: Tls | None) -> ssl.SSLContext | bool:
 class Server:
     """``python -m service`` on free loopback ports (TLS and a token with ``tls``)."""
 
-    def __init__(self, models_dir: Path, env: dict[str, str], tls: Tls | None = None) -> None:
+    def __init__(self, models_dir: Path, env: dict[str, str], tls: Tls | None = None,
+                 file_limit: int | None = None, code: Path | None = None) -> None:
+        """``file_limit``: the service's ``RLIMIT_NOFILE``, soft and hard (``ulimit -n``); ``code``: a checkout
+        whose ``service`` package to run (another commit's, to compare; default: this one's)."""
         self.tls = tls
         env = {**env, **(tls.server_env() if tls else {})}
+
+        def limit_files() -> None:
+            if file_limit is not None:
+                resource.setrlimit(resource.RLIMIT_NOFILE, (file_limit, file_limit))
+
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "service", "--models", str(models_dir), "--host", "127.0.0.1",
              "--http-port", "0", "--grpc-port", "0"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, **env})
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, **env},
+            preexec_fn=limit_files, cwd=code)
         self.log: list[str] = []
         found = threading.Event()
         self.url = self.grpc_target = ""

@@ -25,6 +25,8 @@ import grpc
 import uvicorn
 
 from grasp.onnx_contract import Placement
+from service.connections import ConnectionGuard, ReceiptLimits
+from service.descriptors import budget_for, raise_file_limit
 from service.engine import Engine, EngineConfig, find_models
 from service.grpc_server import create_server
 from service.http_app import create_app
@@ -59,6 +61,13 @@ def engine_config(settings: Settings) -> EngineConfig:
                         placement=placement, io_binding=settings.io_binding)
 
 
+def connection_guard(settings: Settings, budget: int, metrics: Metrics) -> ConnectionGuard:
+    """The HTTP connections' guard: ``budget`` of them, a share per client address, the receipt deadlines."""
+    limits = ReceiptLimits(settings.header_timeout_s, settings.body_timeout_s, settings.body_min_rate_bytes_s)
+    peer_cap = max(1, int(budget * settings.peer_connection_share))
+    return ConnectionGuard(budget, peer_cap, settings.peer_cap_exempt, limits, metrics)
+
+
 def event_loop_factory(name: str) -> Callable[[], asyncio.AbstractEventLoop] | None:
     """The loop factory of ``settings.event_loop`` (None: asyncio's default loop)."""
     if name == "asyncio":
@@ -90,6 +99,8 @@ class Service:
         self.tls = server_tls(settings)
         self.tokens = Tokens.from_settings(settings)
         self.metrics = Metrics()
+        self.budget = budget_for(settings, raise_file_limit())  # before anything holds a descriptor
+        self.guard = connection_guard(settings, self.budget.http, self.metrics)
         self.engine = Engine(find_models(settings.models_dir), engine_config(settings), self.metrics)
         self.pipeline = RequestPipeline(self.engine, settings, self.metrics)
         self.app = create_app(self.pipeline, self.metrics, self.tokens)
@@ -121,7 +132,8 @@ class Service:
         self.http_port = sock.getsockname()[1]
         grpc_server, self.grpc_port = create_server(f"{s.host}:{s.grpc_port}", self.pipeline, self.metrics,
                                                     self.tokens, self.tls)
-        config = uvicorn.Config(self.app, log_config=None, access_log=False, lifespan="off",
+        config = uvicorn.Config(self.app, http=self.guard.protocol_factory(), log_config=None, access_log=False,
+                                lifespan="off",
                                 timeout_graceful_shutdown=max(s.shutdown_grace_s, LISTENER_CLOSE_S),
                                 **(self.tls.uvicorn_options() if self.tls else {}))
         http = _Uvicorn(config)
@@ -136,6 +148,10 @@ class Service:
         log.info("listening: HTTP on %s://%s:%d (docs at /docs), gRPC on %s:%d",
                  "https" if self.tls else "http", s.host, self.http_port, s.host, self.grpc_port)
         self._log_security()
+        log.info("connections: %s; one address may hold %d HTTP (exempt: %s); a request must arrive within "
+                 "%.0f s (headers) and %.0f s + %d KiB/s (body)", self.budget.describe(), self.guard.peer_cap,
+                 ", ".join(s.peer_cap_exempt) or "none", s.header_timeout_s, s.body_timeout_s,
+                 s.body_min_rate_bytes_s // 1024)
         log.info("event loop %s.%s; GIL switch interval %.2f ms", type(self._loop).__module__,
                  type(self._loop).__name__, sys.getswitchinterval() * MS)
         self.listening.set()
@@ -187,4 +203,5 @@ class Service:
             await loading
         await asyncio.to_thread(self.engine.close)
         self.pipeline.close()
+        self.guard.close()
         log.info("stopped in %.2f s", time.monotonic() - started)

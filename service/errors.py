@@ -26,6 +26,8 @@ class ErrorKind(StrEnum):
     DEADLINE_EXCEEDED = "deadline_exceeded"
     NOT_READY = "not_ready"
     UNAUTHENTICATED = "unauthenticated"
+    TOO_MANY_CONNECTIONS = "too_many_connections"
+    REQUEST_TIMEOUT = "request_timeout"
     INTERNAL = "internal"
 
 
@@ -38,7 +40,10 @@ class Mapping:
 
 
 # The one table.  BODY_TOO_LARGE is RESOURCE_EXHAUSTED on gRPC as gRPC's own
-# message-size limit reports it; QUEUE_FULL tells clients to retry later.
+# message-size limit reports it; QUEUE_FULL tells clients to retry later.  TOO_MANY_CONNECTIONS: a new
+# connection over the connection budget with none to shed (service.connections); on gRPC, a call over
+# grpc_max_concurrent_rpcs (gRPC's own answer is that code).  REQUEST_TIMEOUT: a request that did not
+# arrive within its receipt deadlines; on gRPC, the handshake deadline or a stream that stopped reading.
 ERROR_TABLE: dict[ErrorKind, Mapping] = {
     ErrorKind.BODY_TOO_LARGE: Mapping(413, grpc.StatusCode.RESOURCE_EXHAUSTED),
     ErrorKind.UNSUPPORTED_MEDIA_TYPE: Mapping(415, grpc.StatusCode.INVALID_ARGUMENT),
@@ -50,11 +55,13 @@ ERROR_TABLE: dict[ErrorKind, Mapping] = {
     ErrorKind.DEADLINE_EXCEEDED: Mapping(504, grpc.StatusCode.DEADLINE_EXCEEDED),
     ErrorKind.NOT_READY: Mapping(503, grpc.StatusCode.UNAVAILABLE),
     ErrorKind.UNAUTHENTICATED: Mapping(401, grpc.StatusCode.UNAUTHENTICATED),
+    ErrorKind.TOO_MANY_CONNECTIONS: Mapping(503, grpc.StatusCode.RESOURCE_EXHAUSTED),
+    ErrorKind.REQUEST_TIMEOUT: Mapping(408, grpc.StatusCode.DEADLINE_EXCEEDED),
     ErrorKind.INTERNAL: Mapping(500, grpc.StatusCode.INTERNAL),
 }
 
 # Kinds that say "try again later": HTTP adds Retry-After, gRPC the retry-after metadata.
-RETRYABLE = frozenset({ErrorKind.QUEUE_FULL, ErrorKind.NOT_READY})
+RETRYABLE = frozenset({ErrorKind.QUEUE_FULL, ErrorKind.NOT_READY, ErrorKind.TOO_MANY_CONNECTIONS})
 # HTTP 401 names the scheme to use (RFC 6750).
 CHALLENGE = {"WWW-Authenticate": 'Bearer realm="grasp"'}
 

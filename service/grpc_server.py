@@ -6,7 +6,8 @@ are built from its result (``to_result``).
 * ``Detect``: one frame, its result; errors are statuses from ``service.errors.ERROR_TABLE``.
 * ``Frame.object`` (optionally with ``Frame.rule``, as HTTP's ``?object=&rule=``): the grasps on that
   detected object only; a bad rule, or a rule without an object, is INVALID_ARGUMENT.
-* ``DetectStream``: one result per processed frame, same ``frame_id``.  A stream
+* ``DetectStream``: one result per processed frame, same ``frame_id``; a client that reads no result
+  for ``grpc_stream_write_timeout_s`` is ended with DEADLINE_EXCEEDED.  A stream
   holds at most one frame in work and one pending; a newer frame replaces the
   pending one, which is dropped and counted (``dropped_before``), so a client
   sending faster than it is served sees fresh results, never a growing queue.
@@ -35,7 +36,7 @@ from grpc_reflection.v1alpha import reflection
 from grasp.geometry import to_corners
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
 from service.errors import RETRYABLE, ErrorKind, ServiceError
-from service.metrics import Metrics
+from service.metrics import GRPC_STALLED_READER, Metrics
 from service.pipeline import GraspRequest, RequestPipeline
 from service.results import Detection, ObjectDetection
 from service.security import ServerTls, TokenInterceptor, Tokens
@@ -61,6 +62,12 @@ def server_options(settings: Settings) -> list[tuple[str, int]]:
         (MIN_RECV_PING_INTERVAL_ARG, settings.grpc_min_ping_interval_ms),
         ("grpc.http2.max_pings_without_data", 0),
         ("grpc.max_receive_message_length", settings.max_body_bytes + FRAME_OVERHEAD_BYTES),
+        # Slow and idle clients (docs/SERVICE.md "Slow and idle clients"): a connection must finish its
+        # handshake (TLS, the HTTP/2 preface and SETTINGS) within the header deadline, one without calls
+        # gets GOAWAY after the idle time, and connections past the budget are closed at accept.
+        ("grpc.server_handshake_timeout_ms", int(settings.header_timeout_s * MS)),
+        ("grpc.max_connection_idle_ms", settings.grpc_max_connection_idle_ms),
+        ("grpc.max_allowed_incoming_connections", settings.grpc_max_connections),
     ]
 
 
@@ -189,8 +196,9 @@ class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
             slot.close()
 
     async def DetectStream(self, request_iterator: AsyncIterator[grasp_pb2.Frame],  # noqa: N802
-                           context: grpc.aio.ServicerContext) -> AsyncIterator[grasp_pb2.GraspResult]:
+                           context: grpc.aio.ServicerContext) -> None:
         slot = _LatestFrame(self.metrics)
+        write_timeout_s = self.pipeline.settings.grpc_stream_write_timeout_s
         reader = asyncio.create_task(self._read(request_iterator, slot))
         try:
             while (item := await slot.take()) is not None:
@@ -208,7 +216,13 @@ class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
                         error=grasp_pb2.FrameError(code=err.kind.value, message=err.message))
                 result.dropped_before = slot.dropped
                 self.metrics.stream_frames.labels("processed").inc()
-                yield result
+                try:  # a client that stops reading fills the flow-control window and the write waits
+                    await asyncio.wait_for(context.write(result), write_timeout_s)
+                except TimeoutError:
+                    self.metrics.connections_closed.labels("grpc", GRPC_STALLED_READER).inc()
+                    err = ServiceError(ErrorKind.REQUEST_TIMEOUT, f"the client read no result for "
+                                       f"{write_timeout_s:g} s: stream ended")
+                    await context.abort(err.grpc_code, err.message)
             if reader.done() and not reader.cancelled() and reader.exception() is not None:
                 raise reader.exception()
         finally:
@@ -258,7 +272,8 @@ def create_server(address: str, pipeline: RequestPipeline, metrics: Metrics, tok
     ``await server.stop(grace_s)``.
     """
     interceptors = [TokenInterceptor(tokens, metrics)] if tokens is not None else []
-    server = grpc.aio.server(options=server_options(pipeline.settings), interceptors=interceptors)
+    server = grpc.aio.server(options=server_options(pipeline.settings), interceptors=interceptors,
+                             maximum_concurrent_rpcs=pipeline.settings.grpc_max_concurrent_rpcs)
     grasp_pb2_grpc.add_GraspDetectorServicer_to_server(GraspDetectorServicer(pipeline, metrics), server)
     health_pb2_grpc.add_HealthServicer_to_server(ReadinessHealth(pipeline), server)
     reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)

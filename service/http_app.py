@@ -28,6 +28,7 @@ from fastapi.security import HTTPBearer
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.formparsers import MultiPartException
+from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from grasp import __version__
@@ -45,6 +46,7 @@ MULTIPART = "multipart/form-data"
 IMAGE_FIELD = "image"
 MAX_FORM_FIELDS = 8
 UNMATCHED_ROUTE = "unmatched"
+CLIENT_CLOSED_REQUEST = 499  # nginx's status for a client gone before its answer (a metrics label only)
 PLATFORM = "onnxruntime_onnx"
 PAGE = Path(__file__).resolve().parent / "static" / "index.html"
 _BINARY = {"type": "string", "format": "binary"}
@@ -180,6 +182,12 @@ async def _service_error(request: Request, err: ServiceError) -> JSONResponse:
     return _error_response(err)
 
 
+async def _client_gone(request: Request, err: ClientDisconnect) -> Response:
+    """The client closed (or was closed for missing its deadline, ``service.connections``) before its body
+    arrived: nobody is left to answer, and the metrics show nginx's 499."""
+    return Response(status_code=CLIENT_CLOSED_REQUEST)
+
+
 async def _validation_error(request: Request, err: RequestValidationError) -> JSONResponse:
     problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
     return await _service_error(request, ServiceError(ErrorKind.INVALID_ARGUMENT, problems))
@@ -293,6 +301,7 @@ def create_app(pipeline: RequestPipeline, metrics: Metrics, tokens: Tokens | Non
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
     app.add_exception_handler(ServiceError, _service_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(ClientDisconnect, _client_gone)
     app.include_router(detection_routes, dependencies=[Depends(require_token)] if tokens is not None else [])
     app.include_router(open_routes)
     return app

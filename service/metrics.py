@@ -18,6 +18,11 @@ BATCH_BUCKETS = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32)
 STAGES = ("decode", "queue", "inference", "postprocess")
 STREAM_OUTCOMES = ("received", "processed", "dropped")
 REJECTION_REASONS = tuple(k.value for k in ErrorKind if k is not ErrorKind.INTERNAL)
+# Why the service closed a connection itself (service.connections.CloseReason's values).
+CONNECTION_CLOSE_REASONS = ("header_timeout", "body_timeout", "shed", "over_budget", "peer_cap")
+# gRPC closes slow and surplus connections in its core, uncounted; what the service ends itself is a
+# DetectStream whose client stopped reading.
+GRPC_STALLED_READER = "stalled_reader"
 
 
 class Metrics:
@@ -49,9 +54,19 @@ class Metrics:
         self.object_requests = Counter(
             "grasp_object_requests_total", "Object-conditioned requests by object and whether it was found",
             ["object", "found"], registry=r)
+        self.connections_closed = Counter(
+            "grasp_connections_closed_total", "Connections the service closed itself, by protocol and reason "
+            "(missed a receipt deadline, shed at the budget, refused over it)", ["protocol", "reason"], registry=r)
+        self.open_connections = Gauge(
+            "grasp_open_connections", "Connections open now, by protocol", ["protocol"], registry=r)
+        self.connection_budget = Gauge(
+            "grasp_connection_budget", "Most connections held at once, by protocol", ["protocol"], registry=r)
         self.model_info = Info("grasp_model", "Loaded models", ["model"], registry=r)
         # Create the label sets known up front, so rate() sees the first increment after a restart.
         for outcome in STREAM_OUTCOMES:
             self.stream_frames.labels(outcome=outcome)
         for reason in REJECTION_REASONS:
             self.rejections.labels(reason=reason)
+        for reason in CONNECTION_CLOSE_REASONS:
+            self.connections_closed.labels(protocol="http", reason=reason)
+        self.connections_closed.labels(protocol="grpc", reason=GRPC_STALLED_READER)

@@ -108,6 +108,38 @@ class Settings(BaseSettings):
         5_000, gt=0, description="clients may ping this often without being sent GOAWAY too_many_pings; "
         "half the 10 s of the most eager clients, so a timer firing early is no strike")
 
+    # Connections: receipt deadlines and the descriptor budget (docs/SERVICE.md "Slow and idle clients")
+    header_timeout_s: float = Field(
+        10.0, gt=0, description="a connection must deliver a request's headers within this long of opening (or "
+        "of the request's first byte on a kept-alive connection), else it is closed; also gRPC's handshake "
+        "deadline (the HTTP/2 preface and SETTINGS)")
+    body_timeout_s: float = Field(
+        10.0, gt=0, description="a request body must arrive within this long of its headers, plus the time "
+        "its bytes take at body_min_rate_bytes_s")
+    body_min_rate_bytes_s: int = Field(
+        64 * 1024, gt=0, description="slowest average upload rate a body may have after body_timeout_s")
+    fd_reserve: int = Field(
+        64, ge=16, description="descriptors kept back from every budget for model files, logs, pipes and probes")
+    connection_budget: int | None = Field(
+        None, ge=1, description="most HTTP connections held at once; None: the file limit less fd_reserve "
+        "and grpc_max_connections. At the budget the oldest connection still sending its request is closed; "
+        "when none is, a new one gets 503 with Retry-After")
+    peer_connection_share: float = Field(
+        0.5, gt=0, le=1, description="most of the HTTP budget one client address may hold (same rule as the "
+        "budget, within that address); 1: no per-peer cap")
+    peer_cap_exempt: list[str] = Field(
+        default_factory=list, description="CIDRs the per-peer cap does not apply to: a NAT gateway or ingress "
+        "that many clients share (e.g. [\"10.0.0.0/8\"])")
+    grpc_max_connections: int = Field(
+        128, ge=1, description="most gRPC connections held at once (gRPC closes newer ones at accept)")
+    grpc_max_concurrent_rpcs: int = Field(
+        256, ge=1, description="calls in progress at once; more get RESOURCE_EXHAUSTED")
+    grpc_max_connection_idle_ms: int = Field(
+        60_000, gt=0, description="a gRPC connection with no call in progress this long gets GOAWAY")
+    grpc_stream_write_timeout_s: float = Field(
+        10.0, gt=0, description="DetectStream: a client that reads no result this long is ended "
+        "(DEADLINE_EXCEEDED)")
+
     # Shutdown
     shutdown_grace_s: float = Field(10.0, ge=0, description="SIGTERM: time to finish in-flight work")
 

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import os
-import queue
 import re
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -17,62 +15,12 @@ from pathlib import Path
 import httpx
 import onnxruntime as ort
 import pytest
-from service_testlib import camera_frame, encode, wait_ready, wait_until
+from service_testlib import ServiceProcess, camera_frame, encode, wait_ready, wait_until
 
 SERVICE_MODULES = ["service", "service.__main__", "service.app", "service.engine", "service.errors",
                    "service.grpc_server", "service.http_app", "service.images", "service.metrics",
                    "service.pipeline", "service.render", "service.results", "service.settings"]
-LISTENING = re.compile(r"listening: HTTP on http://([\d.]+):(\d+) .* gRPC on ([\d.]+):(\d+)")
-START_S = 60.0
 IN_FLIGHT = re.compile(r"^grasp_in_flight_requests ([\d.]+)$", re.MULTILINE)
-
-
-class ServiceProcess:
-    """``python -m service`` on free loopback ports, its log lines collected as they come."""
-
-    def __init__(self, models_dir: Path, **env: str) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service", "--models", str(models_dir), "--host", "127.0.0.1",
-             "--http-port", "0", "--grpc-port", "0"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            env={**os.environ, "GRASP_WARMUP_RUNS": "1", **env})
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.log: list[str] = []
-        threading.Thread(target=self._pump, daemon=True).start()
-        match = self.wait_for(LISTENING)
-        self.url = f"http://{match.group(1)}:{match.group(2)}"
-        self.grpc_target = f"{match.group(3)}:{match.group(4)}"
-
-    def _pump(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.put(line)
-
-    def wait_for(self, pattern: re.Pattern | str, timeout_s: float = START_S) -> re.Match:
-        pattern = re.compile(pattern) if isinstance(pattern, str) else pattern
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            try:
-                line = self.lines.get(timeout=0.1)
-            except queue.Empty:
-                if self.proc.poll() is not None:
-                    break
-                continue
-            self.log.append(line)
-            if m := pattern.search(line):
-                return m
-        raise AssertionError(f"no log line matching {pattern.pattern!r}; log so far:\n{''.join(self.log)}")
-
-    def finish(self, timeout_s: float) -> int:
-        rc = self.proc.wait(timeout_s)
-        while not self.lines.empty():
-            self.log.append(self.lines.get())
-        return rc
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
 
 
 def _post(url: str, data: bytes) -> int | str:

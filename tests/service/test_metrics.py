@@ -19,6 +19,9 @@ FAMILIES = {
     "grasp_stream_frames": "counter",
     "grasp_ready": "gauge",
     "grasp_model_info": "gauge",  # an Info metric in the text format
+    "grasp_connections_closed": "counter",
+    "grasp_open_connections": "gauge",
+    "grasp_connection_budget": "gauge",
 }
 
 
