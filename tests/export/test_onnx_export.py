@@ -12,6 +12,7 @@ import pytest
 
 from export import export_onnx
 from export.onnx_export import PARITY_ATOL, ExportError, check_contract
+from grasp import manifest
 from grasp.data import CornellDataset
 from grasp.models import build_model, save_checkpoint
 from grasp.models.symmetry import SYMMETRIES
@@ -102,3 +103,16 @@ def test_symmetry_averaged_export_matches_torch_and_is_mirror_blind(tmp_path):
     save_checkpoint(tmp_path / "s.pt", build_model("singlegrasp", {"width_mult": 0.125}))
     with pytest.raises(ValueError, match="multi-grasp"):
         export_onnx(tmp_path / "s.pt", tmp_path / "s.onnx", symmetries=("", "h"))
+
+
+def test_an_export_into_the_model_store_is_refused_before_any_work(tmp_path):
+    from export.objdet import export_objdet, stamp
+
+    store_file = manifest.SHIPPED_MODELS_DIR / "multigrasp-v99.onnx"
+    with pytest.raises(manifest.ManifestError, match="is in the model store .*ship"):
+        export_onnx(tmp_path / "no-such.pt", store_file)  # refused before the checkpoint is read
+    with pytest.raises(manifest.ManifestError, match="ship"):
+        export_objdet(tmp_path / "no-such.pt", store_file)
+    with pytest.raises(manifest.ManifestError, match="ship"):
+        stamp(manifest.load().path("objdet"), manifest.load().path("objdet"), "7", 0.5)
+    assert not store_file.exists()
