@@ -66,7 +66,7 @@ def run_recipe(recipe: Recipe, run: Path, smoke: bool = False, from_stage: str |
                until: str | None = None, ship: bool = False, force: bool = False,
                models_dir: Path | None = None) -> dict[str, dict]:
     """Run (or resume) ``recipe`` in ``run``; returns each stage's outputs.  Prints progress and where files went."""
-    from grasp_cli.recipe_stages import STAGES
+    from grasp_cli.recipe_stages import stages_for
 
     names = recipe.stage_names()
     first = _index(names, from_stage, "--from", len(names))
@@ -102,7 +102,7 @@ def run_recipe(recipe: Recipe, run: Path, smoke: bool = False, from_stage: str |
         print(f"{head}: running ({reason}) ...", flush=True)
         t0 = time.perf_counter()
         ctx.stage = stage.kind
-        outputs = STAGES[stage.kind](ctx, stage.effective(smoke))
+        outputs = stages_for(recipe.model)[stage.kind](ctx, stage.effective(smoke))
         seconds = time.perf_counter() - t0
         ctx.outputs[stage.kind] = outputs
         (run / stage.kind / DONE).write_text(json.dumps(

@@ -129,13 +129,16 @@ def grasp(*argv: Any, log: Path | None = None) -> None:
 
 
 def script(ctx: Context, *argv: Any, env: dict[str, str] | None = None) -> str:
-    """Run a script of this repository's ``scripts/`` (``.py`` with this Python, ``.sh`` with bash) from its root;
-    returns its stdout."""
+    """Run a script of this repository (``.py`` with this Python, ``.sh`` with bash; ``"-m", NAME``: a module) from
+    its root; returns its stdout."""
     import os
 
     args = [str(a) for a in argv]
-    runner = [sys.executable] if args[0].endswith(".py") else ["bash"]
-    proc = subprocess.run([*runner, str(CODE_ROOT / args[0]), *args[1:]], cwd=CODE_ROOT, capture_output=True, text=True,
+    if args[0] == "-m":  # a module: python -m NAME ...
+        command = [sys.executable, *args]
+    else:
+        command = [sys.executable if args[0].endswith(".py") else "bash", str(CODE_ROOT / args[0]), *args[1:]]
+    proc = subprocess.run(command, cwd=CODE_ROOT, capture_output=True, text=True,
                           env={**os.environ, "PYTHON": sys.executable, **(env or {})})
     if proc.returncode:
         raise StageError(f"`{' '.join(args)}` failed with exit status {proc.returncode}:\n{proc.stderr[-2000:]}")
@@ -303,3 +306,13 @@ STAGES: dict[str, Callable[[Context, dict[str, Any]], dict]] = {
     "generate": generate, "train": train, "calibrate": calibrate, "export": export, "choose": choose,
     "evaluate": evaluate, "ship": ship,
 }
+
+
+def stages_for(model: str) -> dict[str, Callable[[Context, dict[str, Any]], dict]]:
+    """The stage functions of a model: the grasp nets', or the detector's own export, choice and figures."""
+    if model != "objdet":
+        return STAGES
+    from grasp_cli import recipe_objdet
+
+    return {**STAGES, "export": recipe_objdet.export, "choose": recipe_objdet.choose,
+            "evaluate": recipe_objdet.evaluate}

@@ -47,7 +47,7 @@ class ObjDetTrainConfig:
 
     data: str = "runs/objdet/data"  # dataset roots, comma-separated: every root's train and heldout splits are used
     out: str = "runs/objdet"
-    epochs: int = 12
+    epochs: int = 40  # objdet v4 and v5 (recipes/objdet.yaml's parent): 40, cut short by time_limit_s
     batch_size: int = 16
     lr: float = 3e-3
     weight_decay: float = 5e-4

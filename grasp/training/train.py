@@ -37,7 +37,13 @@ log = logging.getLogger("grasp.train")
 
 @dataclass
 class TrainConfig:
-    """Everything that defines a training run; saved in every checkpoint."""
+    """Everything that defines a training run; saved in every checkpoint.
+
+    The defaults are the schedule of the shipped multi-grasp lineage's root, multi-grasp v3 (its checkpoint is
+    ``recipes/multigrasp.yaml``'s parent): 3 epochs at 1e-3 after 0.3 of warm-up, anchors at even angles, the first
+    5 Lite0 units frozen.  Its trunk and ImageNet weights are the recipe's (``recipes/multigrasp-base.yaml``:
+    ``model``, ``backbone_weights``), and so are the fine-tunes that ship (``recipes/*.yaml``).
+    """
 
     arch: str = "multigrasp"
     data: list[str] = field(default_factory=lambda: ["../shared/data/cornell-crops"])
@@ -45,23 +51,23 @@ class TrainConfig:
     data_format: str = "cornell"
     split: str = "object"
     val_fraction: float = 0.2
-    epochs: int = 30
+    epochs: int = 3
     batch_size: int = 32
-    lr: float = 2e-3
+    lr: float = 1e-3
     weight_decay: float = 1e-4
-    warmup_epochs: float = 1.0
+    warmup_epochs: float = 0.3
     seed: int = 0
     out: str = "runs/multigrasp"
     num_anchors: int = 6
     ignore_radius: int = 0  # multigrasp: patches around a positive whose same anchor gets no class loss
-    anchor_design: str = "kmeans"  # multigrasp: kmeans (size and angle) | angles (median size, even angles)
+    anchor_design: str = "angles"  # multigrasp: kmeans (size and angle) | angles (median size, even angles)
     model: dict = field(default_factory=dict)  # architecture overrides (config dataclass fields)
     loss: str = "iou"  # singlegrasp: iou | mse
     multi_loss: dict = field(default_factory=lambda: MultiGraspLossConfig().to_dict())
     augment: dict = field(default_factory=lambda: AugmentConfig().to_dict())
     backbone_weights: str | None = None  # a state-dict file, or "imagenet": the Lite0 wheel's weights
     init: str | None = None  # start from this checkpoint's weights (and anchors): fine-tuning
-    freeze_layers: int = 10
+    freeze_layers: int = 5
     threads: int = 0  # torch intra-op threads; 0 = torch's default
     max_steps: int = 0  # stop after this many steps (smoke tests); 0 = no limit
     max_samples: int = 0  # use only the first N samples of each split (smoke tests); 0 = all

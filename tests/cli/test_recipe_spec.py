@@ -28,10 +28,20 @@ def minimal(tmp_path: Path, **changes) -> dict:
 
 
 @pytest.mark.parametrize("path", RECIPES, ids=[p.name for p in RECIPES])
-def test_every_shipped_recipe_loads(path):
+def test_every_recipe_loads(path):
     recipe = load_recipe(path)
     assert recipe.stage_names() and set(recipe.stage_names()) <= set(STAGE_KINDS)
-    assert recipe.stage_names()[-1] == "ship"
+
+
+def test_every_shipped_model_has_a_recipe_that_ships_it_as_listed():
+    from grasp import manifest
+
+    for entry in manifest.load().entries:
+        recipe = load_recipe(REPO / entry.recipe)
+        ship = recipe.stages[-1]
+        assert ship.kind == "ship", entry.recipe
+        assert (ship.settings["alias"], ship.settings["role"]) == (entry.alias, entry.role), entry.recipe
+        assert (f"{recipe.model}-v{recipe.version}", recipe.version) == (entry.name, entry.version), entry.recipe
 
 
 def test_split_names_resolve_through_the_module_that_defines_them(tmp_path):
