@@ -26,7 +26,8 @@ class RobotSettings(BaseSettings):
 
     service: str = "localhost:50051"
     # "": the shipped manifest's robot default (grasp.manifest; multi-avg, the multi-grasp net averaged over the
-    # input's symmetries; "multi": 8x cheaper); resolved when the settings are built
+    # input's symmetries; "multi": 8x cheaper); resolved when the settings are built. Without a manifest (a client
+    # installed from a wheel) it stays "": the frames name no model and the service answers with its default.
     model: str = ""
     top_k: int = 10
     rule: str = ""  # object requests: the service's grasp rule (highest_score | nearest_centroid); "": default
@@ -59,8 +60,8 @@ class RobotSettings(BaseSettings):
         if not self.model:
             try:
                 self.model = manifest.default_alias("robot")
-            except FileNotFoundError as e:
-                raise ValueError(f"no model given (--model, ROBOT_MODEL) and {e}") from None
+            except FileNotFoundError:  # an installed client has no model store: the service's own default
+                self.model = ""
         return self
 
     def bearer_token(self) -> str:

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
-from pydantic import ValidationError
-
 from grasp import manifest
 from robot.settings import RobotSettings
 
@@ -21,5 +18,5 @@ def test_a_given_model_overrides_the_default_without_a_manifest(monkeypatch, tmp
     assert RobotSettings().model == "single"
     assert RobotSettings(model="multi").model == "multi"
     monkeypatch.delenv("ROBOT_MODEL")
-    with pytest.raises(ValidationError, match=r"no model given \(--model, ROBOT_MODEL\) and no model manifest"):
-        RobotSettings()
+    # Nothing given and no store: the frames name no model, so the service answers with its own default.
+    assert RobotSettings().model == "" and RobotSettings().stream_settings().model == ""
