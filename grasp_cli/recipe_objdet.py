@@ -1,5 +1,5 @@
 """The detector's recipe stages: ``export.objdet``, its per-class thresholds chosen on validation tool scenes, and
-the held-out cell-frame figures (what scripts/validate_detector.sh and the objdet version scripts ran), as children.
+the held-out cell-frame figures (what the objdet version scripts ran; docs/HISTORY.md), as child processes.
 
 The thresholds are v4's no-false-found rule (``loadtest/tools_cell_detect.py --choose``) on the cell frames of the
 validation scenes from ``start``; the fresh validation scenes after them give recall and absent tools found at

@@ -1,7 +1,7 @@
 """Two labellings of the same generated scenes (sim generate with other fingers): outcomes per tool class, paired.
 
 Usage: python scripts/label_flips.py FULL_DIR OTHER_DIR [OUT.json]   (the same --seed and scene options; the
-candidates are the same, scripts/train_v6.sh).  Prints a table; writes the counts as JSON.
+candidates are the same: multi-grasp v6, docs/HISTORY.md).  Prints a table; writes the counts as JSON.
 """
 
 from __future__ import annotations
