@@ -11,7 +11,7 @@ seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
 MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-docs/figures/calibration-heldout}
 runs=runs/$(basename "$OUT")
 for s in "${seeds[@]}"; do
-  "$PY" -m sim calibrate --model "$MODEL" --objects 900-999 --physics randomised --seed "$s" \
+  "$PY" -m sim calibrate --model "$MODEL" --objects held-out --physics randomised --seed "$s" \
       --single 30 --clutter 5 --ranks 5 --out "$runs/s$s" --quiet > /dev/null
 done
 "$PY" - "$MODEL" "$OUT" "$runs" "${seeds[@]}" <<'PY'

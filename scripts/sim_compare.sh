@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
 mkdir -p runs && git show cd1e33f:models/multigrasp.onnx > runs/multigrasp-v3.onnx   # v3 as shipped before v4
-common=(--single 30 --clutter 5 --objects 900-999 --physics randomised --quiet)
+common=(--single 30 --clutter 5 --objects held-out --physics randomised --quiet)
 for s in "${seeds[@]}"; do
   "$PY" -m sim evaluate --model models/multigrasp-v4.onnx --name multigrasp-v4 --baselines heuristic "${common[@]}" \
       --seed "$s" --out "runs/sim-compare/s$s-v4"

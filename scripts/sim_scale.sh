@@ -13,7 +13,7 @@ runs=runs/$(basename "$OUT" .json)
 for k in 0.5 2.0; do
   for s in "${seeds[@]}"; do
     "$PY" -m sim evaluate --model "$MODEL" --name multigrasp --baselines heuristic --single 30 \
-        --clutter 0 --objects 900-999 --physics randomised --object-scale "$k-$k" --seed "$s" --quiet \
+        --clutter 0 --objects held-out --physics randomised --object-scale "$k-$k" --seed "$s" --quiet \
         --out "$runs/k$k-s$s" > /dev/null
   done
 done

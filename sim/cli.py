@@ -66,7 +66,8 @@ def _add_scene_options(p: argparse.ArgumentParser, objects: str) -> None:
     p.add_argument(
         "--objects",
         default=objects,
-        help=f"random_urdfs ids / ranges and named objects, e.g. 0-899, 900-999, named (default {objects})",
+        help=f"random_urdfs ids / ranges, splits by name (sim.objects.OBJECT_SPLITS: training, validation, "
+        f"held-out, ...) and named objects, e.g. 0-899, validation, named (default {objects})",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(

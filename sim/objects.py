@@ -81,7 +81,8 @@ class ObjectRef:
 
 
 def parse_objects(spec: str) -> list[ObjectRef]:
-    """Parse ``"0-899"``, ``"900-999,5"``, ``"named"``, ``"duck,mug"`` or mixtures into object refs."""
+    """Parse ``"0-899"``, ``"900-999,5"``, ``"named"``, ``"duck,mug"``, a split's name (``"validation"``:
+    :data:`OBJECT_SPLITS`) or mixtures into object refs."""
     refs: list[ObjectRef] = []
     for part in spec.split(","):
         part = part.strip()
@@ -93,11 +94,14 @@ def parse_objects(spec: str) -> list[ObjectRef]:
         if part in NAMED_OBJECTS:
             refs.append(ObjectRef(part))
             continue
+        if part in OBJECT_SPLITS:
+            refs.extend(ObjectRef(f"{i:03d}") for i in OBJECT_SPLITS[part])
+            continue
         m = _RANGE.match(part)
         if not m:
             raise ValueError(
-                f"bad object spec {part!r}: use ids like 0-899, 900,901 or names "
-                f"{sorted(NAMED_OBJECTS)} or 'named'"
+                f"bad object spec {part!r}: use ids like 0-899, 900,901, a split ({', '.join(OBJECT_SPLITS)}) "
+                f"or names {sorted(NAMED_OBJECTS)} or 'named'"
             )
         lo = int(m.group(1))
         hi = int(m.group(2)) if m.group(2) else lo
