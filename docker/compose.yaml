@@ -22,6 +22,8 @@ services:
       GRASP_SESSIONS: "2"
       GRASP_DECODE_THREADS: "2"
     cpus: 2
+    ulimits:  # descriptors for the connection budget (the service raises its soft limit to this hard one)
+      nofile: {soft: 65536, hard: 65536}
     stop_grace_period: 20s  # SIGTERM: not ready, in-flight work finishes (GRASP_SHUTDOWN_GRACE_S = 10 s)
     restart: unless-stopped
 
