@@ -183,18 +183,22 @@ def generate(ctx: Context, s: dict[str, Any]) -> dict:
     return {"data": str(out / "data"), "figures": []}
 
 
+def train_argv(ctx: Context, s: dict[str, Any], init: str | None) -> list[str]:
+    """The ``grasp train`` command line of the train stage (its settings less ``reset-init``)."""
+    data = ctx.recipe.training_data(ctx.smoke)
+    return ["train", "--model", ctx.recipe.model, "--data", *(_data_root(ctx, d.path) for d in data),
+            "--data-repeat", *(str(d.repeat) for d in data), *(["--init", init] if init else []),
+            *(["--split", ctx.recipe.splits["cornell"]] if "cornell" in ctx.recipe.splits else []),
+            "--out", str(ctx.dir("train")), *flags({k: v for k, v in s.items() if k != "reset-init"})]
+
+
 def train(ctx: Context, s: dict[str, Any]) -> dict:
     """``grasp train`` over the recipe's data from its parent (``reset-init``: the parent's calibration dropped)."""
-    s, out = dict(s), ctx.dir("train")
-    init = parent_checkpoint(ctx.recipe)
-    if s.pop("reset-init", False):
+    out, init = ctx.dir("train"), parent_checkpoint(ctx.recipe)
+    if s.get("reset-init"):
         ctx.grasp("calibrate", "--checkpoint", init, "--reset", "--out", out / "init.pt")
         init = str(out / "init.pt")
-    data = ctx.recipe.training_data(ctx.smoke)
-    ctx.grasp("train", "--model", ctx.recipe.model, "--data", *(_data_root(ctx, d.path) for d in data),
-          "--data-repeat", *(d.repeat for d in data), *(["--init", init] if init else []),
-          *(["--split", ctx.recipe.splits["cornell"]] if "cornell" in ctx.recipe.splits else []),
-          "--out", out, *flags(s))
+    ctx.grasp(*train_argv(ctx, s, init))
     return {"checkpoint": str(out / "best.pt"), "log": str(out / "log.jsonl"), "figures": [str(out / "curves.png")]}
 
 

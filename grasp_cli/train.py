@@ -53,9 +53,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The run's settings from the parsed flags (augmentation overrides merged into the defaults)."""
     from grasp.data.augment import AugmentConfig
-    from grasp.training.train import train
 
     names = {f.name for f in fields(TrainConfig)}
     cfg = TrainConfig(**{k: v for k, v in vars(args).items() if k in names})
@@ -65,6 +65,13 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise SystemExit(f"--augment: unknown field(s) {sorted(unknown)}; known: {sorted(cfg.augment)}")
     cfg.augment = {**cfg.augment, **args.augment_overrides}
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    from grasp.training.train import train
+
+    cfg = config_from_args(args)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     result = train(cfg)
     print(json.dumps(result))
