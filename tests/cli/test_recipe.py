@@ -69,6 +69,9 @@ def test_smoke_run_exports_a_contract_model_and_a_rerun_resumes(tmp_path):
     assert again.returncode == 0, again.stderr[-3000:]
     assert all(state.endswith("skipped") for state in stage_lines(again.stdout).values())
     assert onnx.stat().st_mtime_ns == written
+    show = grasp("recipe", "show", str(recipe), "--smoke", "--out", str(run), cwd=tmp_path)
+    assert show.returncode == 0 and [line.split()[:2] for line in show.stdout.splitlines()[1:]] == [
+        [stage, "finished"] for stage in STAGES] + [["ship", "to"]]
 
     def fewer_scenes(raw):
         raw["stages"]["evaluate"]["smoke"]["single"] = 1

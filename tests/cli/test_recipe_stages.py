@@ -72,3 +72,17 @@ def test_flags_spell_settings_as_the_command_line_does():
                   "no-augment": False, "seeds": [1, 2]}) == [
         "--warmup-epochs", "0.1", "--model-grasps", "8", "--augment", '{"scale_range": [0.6, 1.6]}', "--quiet",
         "--seeds", "1", "2"]
+
+
+def test_a_parent_recipe_gives_the_checkpoint_its_finished_run_made(tmp_path):
+    (tmp_path / "recipes").mkdir()
+    (tmp_path / "recipes" / "base.yaml").write_text("name: base\nmodel: multigrasp\nversion: 1\nstages: {train: {}}\n")
+    (tmp_path / "recipes" / "child.yaml").write_text(
+        "name: child\nmodel: multigrasp\nversion: 2\nparent: recipes/base.yaml\nstages: {train: {}}\n")
+    child = load_recipe(tmp_path / "recipes" / "child.yaml")
+    with pytest.raises(ValueError, match="run `grasp recipe run recipes/base.yaml` first"):
+        parent_checkpoint(child)
+    done = tmp_path / "runs" / "base" / "train" / "done.json"
+    done.parent.mkdir(parents=True)
+    done.write_text(json.dumps({"outputs": {"checkpoint": "runs/base/train/best.pt", "figures": []}}))
+    assert parent_checkpoint(child) == "runs/base/train/best.pt"
