@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
+
+from grasp.evaluation.metrics import correct
 
 _EPS = 1e-9
 
@@ -110,27 +113,77 @@ def iou_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return 1 - rect_iou(pred, target) + d2 / (d2 + diag2)
 
 
-def best_match_loss(pred: torch.Tensor, gt: torch.Tensor, gt_mask: torch.Tensor, kind: str = "iou",
-                    image_size: float = 224.0) -> torch.Tensor:
-    """Mean over the batch of each prediction's loss against its best-matching ground truth.
+def pair_losses(pred: torch.Tensor, gt: torch.Tensor, gt_mask: torch.Tensor, kind: str = "iou",
+                image_size: float = 224.0) -> torch.Tensor:
+    """The loss of every prediction against every ground truth of its image, ``inf`` for padding.
 
     Args:
-        pred (Tensor[B, 5]): one predicted rectangle per image.
+        pred (Tensor[B, K, 5]): K predicted rectangles per image.
         gt (Tensor[B, G, 5]): ground-truth rectangles, padded.
         gt_mask (Tensor[B, G] bool): which of ``gt`` are real.
         kind: ``iou`` (the paper's) or ``mse`` (on normalised x, y, w, h and cos/sin of 2 theta).
+
+    Returns:
+        Tensor[B, K, G].
     """
-    b, g, _ = gt.shape
-    p = pred[:, None, :].expand(b, g, 5).reshape(-1, 5)
-    t = gt.reshape(-1, 5)
+    b, k, _ = pred.shape
+    g = gt.shape[1]
+    p = pred[:, :, None, :].expand(b, k, g, 5).reshape(-1, 5)
+    t = gt[:, None, :, :].expand(b, k, g, 5).reshape(-1, 5)
     if kind == "iou":
         loss = iou_loss(p, t)
     elif kind == "mse":
         loss = F.mse_loss(_mse_code(p, image_size), _mse_code(t, image_size), reduction="none").sum(1)
     else:
         raise ValueError(f"unknown loss {kind!r}")
-    loss = loss.reshape(b, g).masked_fill(~gt_mask, float("inf"))
-    return loss.min(1).values.mean()
+    return loss.reshape(b, k, g).masked_fill(~gt_mask[:, None, :], float("inf"))
+
+
+def best_match_loss(pred: torch.Tensor, gt: torch.Tensor, gt_mask: torch.Tensor, kind: str = "iou",
+                    image_size: float = 224.0) -> torch.Tensor:
+    """Mean over the batch of each prediction's loss against its best-matching ground truth.
+
+    ``pred`` (Tensor[B, 5]) holds one rectangle per image; the rest as :func:`pair_losses`.
+    """
+    return pair_losses(pred[:, None, :], gt, gt_mask, kind, image_size).amin((1, 2)).mean()
+
+
+def hypothesis_loss(pred: torch.Tensor, logits: torch.Tensor, gt: torch.Tensor, gt_mask: torch.Tensor,
+                    kind: str = "mse", image_size: float = 224.0, epsilon: float = 0.05,
+                    confidence_weight: float = 1.0) -> dict[str, torch.Tensor]:
+    """Relaxed winner-takes-all loss over K hypotheses (Rupprecht et al. 2017), and their confidences.
+
+    In each image the hypothesis-label pair with the smallest :func:`pair_losses` wins: the winner is
+    regressed onto that label with weight ``1 - epsilon``, every other hypothesis onto its own nearest
+    label with ``epsilon / (K - 1)`` (so none stops learning).  No hypothesis is pulled toward a point
+    between labels.  With K = 1 the regression is :func:`best_match_loss`.  The confidence logits learn,
+    by binary cross-entropy, whether their rectangle meets the rectangle metric
+    (``grasp.evaluation.metrics.correct``) for some label.
+
+    Args:
+        pred (Tensor[B, K, 5]), logits (Tensor[B, K]): the hypotheses and their confidence logits.
+        gt, gt_mask, kind, image_size: as :func:`pair_losses`.
+
+    Returns:
+        scalars ``reg``, ``conf`` (0 when K = 1) and ``total``.
+    """
+    b, k, _ = pred.shape
+    nearest = pair_losses(pred, gt, gt_mask, kind, image_size).amin(2)  # (B, K): each one's best label
+    if k == 1:
+        reg = nearest[:, 0].mean()
+        return {"reg": reg, "conf": reg * 0, "total": reg}
+    winner = F.one_hot(nearest.argmin(1), k).to(pred.dtype)
+    weights = winner * (1 - epsilon) + (1 - winner) * (epsilon / (k - 1))
+    reg = (weights * nearest).sum(1).mean()
+    hits = torch.from_numpy(_meets_metric(pred.detach(), gt, gt_mask)).to(logits)
+    conf = F.binary_cross_entropy_with_logits(logits, hits)
+    return {"reg": reg, "conf": confidence_weight * conf, "total": reg + confidence_weight * conf}
+
+
+def _meets_metric(pred: torch.Tensor, gt: torch.Tensor, gt_mask: torch.Tensor) -> np.ndarray:
+    """Whether each hypothesis (B, K, 5) is correct by the rectangle metric against its image's labels: (B, K)."""
+    p, g, m = pred.cpu().double().numpy(), gt.detach().cpu().double().numpy(), gt_mask.cpu().numpy()
+    return np.stack([correct(p[i], g[i][m[i]]) for i in range(len(p))]).astype(np.float32)
 
 
 def _mse_code(r: torch.Tensor, size: float) -> torch.Tensor:

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from grasp import geometry
-from grasp.losses import best_match_loss, iou_loss, rect_iou, to_corners, wrap_angle
+from grasp.losses import best_match_loss, hypothesis_loss, iou_loss, pair_losses, rect_iou, to_corners, wrap_angle
 
 TORCH_IOU_TOL = 1e-4
 
@@ -140,6 +140,61 @@ def test_best_match_loss_picks_the_best_ground_truth():
     assert best_match_loss(turned, gt, mask, kind="mse").item() == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match="unknown loss"):
         best_match_loss(pred, gt, mask, kind="l1")
+
+
+LABEL_A = [80.0, 112.0, 40.0, 20.0, 0.0]
+LABEL_B = [144.0, 112.0, 40.0, 20.0, math.pi / 2]  # a second valid grasp of the same image
+
+
+def _two_labels() -> tuple[torch.Tensor, torch.Tensor]:
+    gt = torch.zeros(1, 3, 5, dtype=torch.float64)
+    gt[0, :2] = t64([LABEL_A, LABEL_B])
+    return gt, torch.tensor([[True, True, False]])
+
+
+def test_winner_takes_all_has_no_pull_toward_the_mean_of_two_labels():
+    gt, mask, kind = *_two_labels(), "mse"  # smooth at a perfect match (1 - IoU has a kink there)
+    pred = t64([LABEL_A, LABEL_B])[None].requires_grad_(True)  # (1, K=2, 5): one hypothesis on each label
+    hypothesis_loss(pred, torch.zeros(1, 2, dtype=torch.float64), gt, mask, kind)["reg"].backward()
+    assert float(pred.grad.abs().max()) < 1e-6
+    # plain regression onto every label of the image (averaged) pulls each hypothesis toward the other label
+    plain = pred.detach().clone().requires_grad_(True)
+    pair_losses(plain, gt, mask, kind).masked_fill(~mask[:, None], 0)[..., :2].mean().backward()
+    mean_xy = (gt[0, 0, :2] + gt[0, 1, :2]) / 2
+    for k in range(2):
+        assert torch.dot(-plain.grad[0, k, :2], mean_xy - plain[0, k, :2].detach()) > 0
+
+
+def test_the_winner_gets_the_regression_and_the_others_epsilon():
+    gt, mask = _two_labels()
+    off = t64([LABEL_A])[0] + t64([[4.0, 0.0, 0.0, 0.0, 0.0]])[0]
+    pred = torch.stack([off, off + t64([[20.0, 0.0, 0.0, 0.0, 0.0]])[0]])[None].requires_grad_(True)
+    terms = hypothesis_loss(pred, torch.zeros(1, 2, dtype=torch.float64), gt, mask, "mse", epsilon=0.1)
+    terms["reg"].backward()
+    g = pred.grad[0, :, 0]
+    assert g[0] > 0 and g[1] > 0  # both move toward label A (their nearest), not toward B or the middle
+    # d/dx of (dx/224)^2 is 2 dx / 224^2: the winner (dx 4) weighs 0.9, the other (dx 24) 0.1
+    assert float(g[0]) == pytest.approx(0.9 * 2 * 4 / 224**2) and float(g[1]) == pytest.approx(0.1 * 2 * 24 / 224**2)
+
+
+def test_one_hypothesis_is_the_best_match_loss_without_confidence():
+    gt, mask = _two_labels()
+    pred = t64([[90.0, 100.0, 30.0, 20.0, 0.4]])
+    terms = hypothesis_loss(pred[:, None], torch.zeros(1, 1, dtype=torch.float64), gt, mask, "iou")
+    assert float(terms["total"]) == pytest.approx(float(best_match_loss(pred, gt, mask, "iou")))
+    assert float(terms["conf"]) == 0.0
+
+
+def test_confidence_learns_which_hypothesis_meets_the_metric():
+    gt, mask = _two_labels()
+    near_b = t64([LABEL_B])[0] + t64([[3.0, -2.0, 4.0, 0.0, 0.2]])[0]  # IoU > 0.25, 11 degrees off: correct
+    wrong_angle = t64([LABEL_A])[0] + t64([[0.0, 0.0, 0.0, 0.0, 0.7]])[0]  # 40 degrees off every label
+    pred = torch.stack([near_b, wrong_angle])[None]
+    agree = torch.tensor([[4.0, -4.0]], dtype=torch.float64)
+    terms = {sign: hypothesis_loss(pred, sign * agree, gt, mask, "mse", confidence_weight=2.0)["conf"]
+             for sign in (1, -1)}
+    assert float(terms[1]) == pytest.approx(2.0 * float(torch.nn.functional.softplus(torch.tensor(-4.0))))
+    assert float(terms[-1]) > 10 * float(terms[1])
 
 
 def test_torch_wrap_angle_range():

@@ -8,6 +8,12 @@ module indices, so an ImageNet state dict of that model loads into
 for CPU budgets.  One branch predicts the angle as (cos 2θ, sin 2θ), which is
 continuous across θ ≡ θ + π; the other predicts x, y, w, h as fractions of the
 input size.
+
+With ``hypotheses`` K > 1 (multiple-hypothesis prediction, Rupprecht et al. 2017) both branches predict K
+rectangles, and the box branch also a confidence logit per rectangle (trained by
+``grasp.losses.hypothesis_loss``: winner-takes-all regression, confidence that the rectangle meets the
+metric); :meth:`SingleGraspNet.predict`, so the exported graph, serves the most confident one.  K = 1 is the
+plain net (v3's layers and state dict).
 """
 
 from __future__ import annotations
@@ -38,6 +44,9 @@ class SingleGraspConfig:
     hidden: int = 256
     dropout: float = 0.2
     frozen_layers: int = 0  # with pretrained weights: leading VGG modules / Lite0 units (stem + blocks) frozen
+    hypotheses: int = 1  # K rectangles per image; > 1 adds a confidence logit each and serves the most confident
+    wta_epsilon: float = 0.05  # K > 1: the regression weight shared by the hypotheses that did not win
+    confidence_weight: float = 1.0  # K > 1: weight of the confidence's binary cross-entropy
 
     @property
     def normalization(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -63,10 +72,11 @@ def vgg19_features(width_mult: float = 1.0) -> nn.Sequential:
 
 
 class SingleGraspNet(nn.Module):
-    """Images (Tensor[N, 3, S, S], RGB 0..255) -> one rectangle per image.
+    """Images (Tensor[N, 3, S, S], RGB 0..255) -> K rectangle hypotheses per image, one served.
 
-    ``forward`` returns rects (Tensor[N, 5]) in input pixels; :meth:`predict`
-    the export contract: rects (Tensor[N, 1, 5]) and scores (Tensor[N, 1]).
+    ``forward`` returns rects (Tensor[N, K, 5]) in input pixels and confidence logits (Tensor[N, K], zeros
+    when K = 1); :meth:`predict` the export contract: the most confident rect (Tensor[N, 1, 5]) and its
+    confidence (Tensor[N, 1]; 1 when K = 1).
     """
 
     def __init__(self, config: SingleGraspConfig) -> None:
@@ -96,24 +106,32 @@ class SingleGraspNet(nn.Module):
             return nn.Sequential(nn.Flatten(), nn.Linear(cout, config.hidden), nn.ReLU(inplace=True),
                                  nn.Dropout(config.dropout), nn.Linear(config.hidden, n_out))
 
-        self.angle_branch = branch(2)
-        self.box_branch = branch(4)
+        k = config.hypotheses
+        if k < 1:
+            raise ValueError(f"hypotheses must be >= 1, got {k}")
+        self.angle_branch = branch(2 * k)
+        self.box_branch = branch(4 * k + (k if k > 1 else 0))  # x, y, w, h of each, then K confidence logits
         for m in self.features if config.backbone == "vgg19" else ():
             if isinstance(m, nn.Conv2d):  # He init (as torchvision's VGG): trainable from scratch
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
                 nn.init.zeros_(m.bias)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         f = self.pool(self.features(self.normalize(x)))
-        s = float(self.config.input_size)
-        cs = self.angle_branch(f)
-        theta = 0.5 * torch.atan2(cs[:, 1], cs[:, 0])
-        box = torch.sigmoid(self.box_branch(f)) * s
-        return torch.cat([box, theta[:, None]], 1)
+        n, k, s = x.shape[0], self.config.hypotheses, float(self.config.input_size)
+        cs = self.angle_branch(f).reshape(n, k, 2)
+        theta = 0.5 * torch.atan2(cs[..., 1], cs[..., 0])
+        out = self.box_branch(f)
+        box = torch.sigmoid(out[:, : 4 * k].reshape(n, k, 4)) * s
+        logits = out[:, 4 * k :] if k > 1 else torch.zeros(n, 1, dtype=out.dtype, device=out.device)
+        return torch.cat([box, theta[..., None]], 2), logits
 
     def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        rects = self(x)
-        return rects[:, None, :], torch.ones(rects.shape[0], 1, dtype=rects.dtype, device=rects.device)
+        rects, logits = self(x)
+        if self.config.hypotheses == 1:
+            return rects, torch.ones_like(logits)
+        best, index = logits.max(1, keepdim=True)
+        return torch.gather(rects, 1, index[..., None].expand(-1, -1, 5)), torch.sigmoid(best)
 
     def load_backbone(self, path: str | Path, freeze: int) -> int:
         """Load ImageNet weights into the front (a torchvision VGG-19 state dict with ``features.*``, or the

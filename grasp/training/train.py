@@ -25,7 +25,7 @@ from tqdm import tqdm
 from grasp.data import open_dataset, split_indices
 from grasp.data.augment import AugmentConfig
 from grasp.evaluation.predict import TorchPredictor, evaluate_predictor
-from grasp.losses import best_match_loss
+from grasp.losses import hypothesis_loss
 from grasp.models import build_model, load_checkpoint, save_checkpoint
 from grasp.models.anchors import angle_anchors, kmeans_anchors
 from grasp.models.efficientnet_lite import lite0_weights_path
@@ -236,9 +236,10 @@ def _loss(net, model, batch, cfg: TrainConfig, loss_cfg: MultiGraspLossConfig) -
         decoded = model.decode(offsets)
         target_rects = model.decode(batch["offsets"])
         return multigrasp_loss(logits, offsets, batch["labels"], batch["offsets"], decoded, target_rects, loss_cfg)
-    pred = net(batch["image"])
-    total = best_match_loss(pred, batch["gt"], batch["gt_mask"], cfg.loss, float(model.config.input_size))
-    return {"total": total}
+    rects, logits = net(batch["image"])
+    mc = model.config
+    return hypothesis_loss(rects, logits, batch["gt"], batch["gt_mask"], cfg.loss, float(mc.input_size),
+                           mc.wta_epsilon, mc.confidence_weight)
 
 
 def plot_history(history: list[dict], path: Path) -> None:

@@ -84,6 +84,28 @@ def test_lite0_networks_export_within_tolerance(tmp_path, arch, cfg):
     assert json.loads({p.key: p.value for p in meta}["mean"]) == [127.0, 127.0, 127.0]
 
 
+def test_the_exported_hypotheses_net_serves_the_most_confident_rectangle(tmp_path):
+    import torch
+
+    torch.manual_seed(1)
+    model = build_model("singlegrasp", {"width_mult": 0.125, "hypotheses": 4})
+    for p in model.box_branch.parameters():  # confidences far apart, so the choice differs between images
+        p.data.normal_(0, 0.5)
+    save_checkpoint(tmp_path / "m.pt", model)
+    images = _images(6)
+    report = export_onnx(tmp_path / "m.pt", tmp_path / "m.onnx", check_images=images)
+    assert max(report.max_abs_diff.values()) < PARITY_ATOL
+    sess = ort.InferenceSession(str(tmp_path / "m.onnx"), providers=["CPUExecutionProvider"])
+    x = np.ascontiguousarray(images.transpose(0, 3, 1, 2), dtype=np.float32)
+    rects, scores = sess.run(["rects", "scores"], {"image": x})
+    with torch.no_grad():
+        hyp, logits = model.eval()(torch.from_numpy(x))
+    best = logits.argmax(1).numpy()
+    assert rects.shape == (6, 1, 5) and len(set(best.tolist())) > 1
+    assert np.allclose(rects[:, 0], hyp.numpy()[np.arange(6), best], atol=PARITY_ATOL)
+    assert np.allclose(scores[:, 0], 1 / (1 + np.exp(-logits.numpy().max(1))), atol=1e-5)
+
+
 def test_symmetry_averaged_export_matches_torch_and_is_mirror_blind(tmp_path):
     anchors = [[30.0, 15.0, float(np.radians(a))] for a in (-75, -45, -15, 15, 45, 75)]
     model = build_model("multigrasp", {"anchors": anchors})

@@ -76,6 +76,39 @@ def test_singlegrasp_outputs_one_rect_inside_the_image():
     assert bool((r[:, 4].abs() <= np.pi / 2 + 1e-6).all())
 
 
+def test_singlegrasp_hypotheses_and_the_most_confident_one_served():
+    k = 4
+    net = SingleGraspNet(SingleGraspConfig(width_mult=0.125, hypotheses=k)).eval()
+    last = net.box_branch[-1]
+    assert last.out_features == 5 * k  # x, y, w, h of each, then the K confidence logits
+    x = torch.rand(3, 3, 224, 224) * 255
+    with torch.no_grad():
+        rects, logits = net(x)
+        last.bias[4 * k :] = torch.tensor([0.0, 9.0, -3.0, 1.0])  # hypothesis 1 the most confident
+        last.weight[4 * k :] = 0
+        rects, logits = net(x)
+        served, scores = net.predict(x)
+    assert rects.shape == (3, k, 5) and logits.shape == (3, k)
+    assert served.shape == (3, 1, 5) and scores.shape == (3, 1)
+    assert torch.equal(served[:, 0], rects[:, 1]) and torch.allclose(scores, torch.sigmoid(torch.tensor(9.0)))
+    assert len({tuple(r.tolist()) for r in rects[0]}) == k  # distinct hypotheses from the start
+
+
+def test_one_hypothesis_keeps_the_plain_nets_layers():
+    plain, multi = SingleGraspNet(SingleGraspConfig(width_mult=0.125)), SingleGraspConfig(width_mult=0.125,
+                                                                                           hypotheses=3)
+    assert plain.box_branch[-1].out_features == 4 and plain.angle_branch[-1].out_features == 2
+    saved = {k: v for k, v in plain.config.to_dict().items() if k not in ("hypotheses", "wta_epsilon",
+                                                                           "confidence_weight")}
+    again = build_model("singlegrasp", saved)  # a checkpoint written before hypotheses existed
+    again.load_state_dict(plain.state_dict())
+    assert again.config.hypotheses == 1
+    with pytest.raises(RuntimeError, match="size mismatch"):
+        SingleGraspNet(multi).load_state_dict(plain.state_dict())
+    with pytest.raises(ValueError, match="hypotheses"):
+        SingleGraspNet(SingleGraspConfig(width_mult=0.125, hypotheses=0))
+
+
 @pytest.mark.parametrize("arch,cfg", [("multigrasp", {"anchors": [[20.0, 10.0, 0.3]]}),
                                       ("singlegrasp", {"width_mult": 0.125})])
 def test_checkpoint_round_trip_is_weights_only(tmp_path, arch, cfg):

@@ -27,18 +27,25 @@ def _cfg(tmp_path: Path, arch: str, **kw) -> TrainConfig:
 
 
 @needs_cornell
-@pytest.mark.parametrize("arch,loss", [("multigrasp", "iou"), ("singlegrasp", "iou"), ("singlegrasp", "mse")])
-def test_training_writes_checkpoints_logs_and_plot(tmp_path, arch, loss):
+@pytest.mark.parametrize("arch,loss,hypotheses", [("multigrasp", "iou", 1), ("singlegrasp", "iou", 1),
+                                                   ("singlegrasp", "mse", 1), ("singlegrasp", "mse", 3)])
+def test_training_writes_checkpoints_logs_and_plot(tmp_path, arch, loss, hypotheses):
     cfg = _cfg(tmp_path, arch, loss=loss)
+    if hypotheses > 1:
+        cfg.model["hypotheses"] = hypotheses
     result = train(cfg)
     assert result["epochs"] == 2
     rows = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == [1, 2]
     assert all(0 <= r["val_top1"] <= 1 and r["loss_total"] > 0 for r in rows)
+    if hypotheses > 1:  # the winner-takes-all regression and the confidence both logged
+        assert all(r["loss_conf"] > 0 and r["loss_reg"] > 0 for r in rows)
     ckpt = torch.load(tmp_path / "best.pt", weights_only=True)
     assert ckpt["train_config"] == asdict(cfg) and ckpt["arch"] == arch
     if arch == "multigrasp":
         assert len(ckpt["config"]["anchors"]) == 3
+    else:
+        assert ckpt["config"]["hypotheses"] == hypotheses
     assert (tmp_path / "curves.png").stat().st_size > 1000
 
 
