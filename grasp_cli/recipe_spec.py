@@ -22,7 +22,6 @@ from grasp.data.splits import SPLIT_KINDS
 # the stages a recipe may list (each at most once, in the order it lists them); grasp_cli.recipe_stages runs them
 STAGE_KINDS = ("generate", "train", "calibrate", "export", "choose", "evaluate", "ship")
 ARCHS = ("multigrasp", "singlegrasp", "objdet")
-OBJDET_STAGES = ("export", "choose", "evaluate", "ship")  # the detector's recipe starts from a trained checkpoint
 TOP_LEVEL = {"name", "description", "model", "version", "parent", "data", "parity", "splits", "stages", "smoke"}
 CORNELL_ROLE = "cornell"  # the splits entry naming a grasp.data.splits kind; every other entry names object ids
 HASH_CHARS = 16
@@ -119,9 +118,9 @@ def load_recipe(path: str | Path) -> Recipe:
                     parent=raw.get("parent"), data=_data(path, raw.get("data") or []),
                     splits=_splits(path, raw.get("splits") or {}), stages=_stages(path, raw["stages"]),
                     smoke_data=_data(path, smoke["data"]) if "data" in smoke else None, parity=raw.get("parity"))
-    if recipe.model == "objdet" and set(recipe.stage_names()) - set(OBJDET_STAGES):
-        raise RecipeError(f"{path}: the detector's recipe stages are {', '.join(OBJDET_STAGES)} "
-                          f"(it trains with python -m grasp.training.objdet; docs/HISTORY.md)")
+    from grasp_cli.recipe_check import check_settings
+
+    check_settings(recipe)
     _check_objects(recipe)
     _check_parent(recipe)
     return recipe
