@@ -35,6 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--multi-loss", type=json.loads, default=d.multi_loss, dest="multi_loss",
                    help='multigrasp loss overrides as JSON, e.g. \'{"w_iou": 0, "score_target": "iou"}\'')
     p.add_argument("--loss", choices=["iou", "mse"], default=d.loss, help="single-grasp regression loss")
+    p.add_argument("--hypotheses", type=int, default=None,
+                   help="single-grasp: K rectangles with confidences, winner-takes-all loss, the most confident "
+                        "served (the model config's hypotheses; default 1, the plain net)")
     p.add_argument("--model-config", type=json.loads, default={}, dest="model",
                    help='architecture overrides as JSON, e.g. \'{"width_mult": 0.125}\'')
     p.add_argument("--backbone-weights", default=None,
@@ -65,6 +68,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     if unknown:
         raise SystemExit(f"--augment: unknown field(s) {sorted(unknown)}; known: {sorted(cfg.augment)}")
     cfg.augment = {**cfg.augment, **args.augment_overrides}
+    if args.hypotheses is not None:
+        cfg.model = {**cfg.model, "hypotheses": args.hypotheses}
     return cfg
 
 
