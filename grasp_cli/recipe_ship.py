@@ -8,6 +8,7 @@ validation is not shipped unless forced.
 
 from __future__ import annotations
 
+import json
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -22,9 +23,32 @@ def source_commit(root: Path) -> str:
     return proc.stdout.strip() if proc.returncode == 0 else "unknown"
 
 
+def _percent(value: float, spread: float | None = None) -> str:
+    return f"{100 * value:.1f} %" + (f" ± {100 * spread:.1f}" if spread is not None else "")
+
+
+def run_figures(ctx: Context) -> dict[str, str]:
+    """Headline figures of this run's evaluate stage, as the manifest writes them (``"85.0 % ± 4.3"``)."""
+    outputs, figures = ctx.outputs.get("evaluate", {}), {}
+    if "cornell" in outputs:
+        summary = json.loads(Path(outputs["cornell"]).read_text())["summary"]
+        figures |= {f"cornell_validation_{k}": _percent(summary[k]) for k in ("top1", "top5")}
+    if "heldout" in outputs and ctx.recipe.model != "objdet":
+        rows = json.loads(Path(outputs["heldout"]).read_text())["planners"].get(f"v{ctx.recipe.version}", {})
+        for key, name in (("single_success", "sim_heldout_single"), ("clutter_attempt_success",
+                                                                      "sim_heldout_clutter_attempts")):
+            if key in rows:
+                figures[name] = _percent(rows[key]["mean"], rows[key]["stdev"])
+    elif "heldout" in outputs:
+        physical = json.loads(Path(outputs["heldout"]).read_text())["framings"]["physical"]
+        figures["heldout_cell_map50"] = f"{physical['map50']:.3f}"
+    return figures | ({"measured_in": str(ctx.run / "evaluate")} if figures else {})
+
+
 def ship_model(ctx: Context, s: dict[str, Any]) -> dict:
-    """Ship ``ctx.onnx()`` as ``s["role"]`` / ``s["alias"]`` (``figures``: headline figures; ``checkpoint: false``:
-    no checkpoint kept; ``defaults``: consumers' new defaults); returns where it went."""
+    """Ship ``ctx.onnx()`` as ``s["role"]`` / ``s["alias"]`` with the evaluate stage's figures (``figures``: more, or
+    others; ``checkpoint: false``: no checkpoint kept; ``defaults``: consumers' new defaults); returns where it
+    went."""
     from grasp import manifest
     from service.engine import read_model_info
 
@@ -41,7 +65,8 @@ def ship_model(ctx: Context, s: dict[str, Any]) -> dict:
     checkpoint = ctx.latest("checkpoint") if s.get("checkpoint", True) else None
     entry = {"name": name, "role": s["role"], "alias": s["alias"], "version": recipe.version,
              "recipe": str(recipe.path.resolve().relative_to(recipe.root)), "source_commit": source_commit(recipe.root),
-             "checkpoint": f"checkpoints/{name}.pt" if checkpoint else "", "figures": dict(s.get("figures") or {})}
+             "checkpoint": f"checkpoints/{name}.pt" if checkpoint else "",
+             "figures": run_figures(ctx) | dict(s.get("figures") or {})}
     try:
         shipped = manifest.ship(ctx.models_dir, entry, onnx, checkpoint_file=Path(checkpoint) if checkpoint else None,
                                 defaults=s.get("defaults"), force=ctx.force)

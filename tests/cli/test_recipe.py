@@ -126,6 +126,9 @@ def test_the_ship_stage_lists_the_model_and_refuses_to_replace_it_unless_forced(
     assert (entry.name, entry.file, entry.version) == ("multigrasp-v4", "multigrasp-v4.onnx", "4")
     assert entry.recipe == "recipes/multigrasp.yaml" and (store / entry.checkpoint).is_file()
     assert (store / entry.file).read_bytes() == (run / "export" / "multigrasp.onnx").read_bytes()
+    top1 = json.loads((run / "evaluate" / "cornell.json").read_text())["summary"]["top1"]
+    assert entry.figures["cornell_validation_top1"] == f"{100 * top1:.1f} %"
+    assert entry.figures["sim_heldout_single"].endswith(" ± 0.0")  # one smoke seed
 
     again = grasp("recipe", "run", str(recipe), "--smoke", "--ship", "--from", "ship", "--models-dir", str(store),
                   "--out", str(run), cwd=tmp_path)
