@@ -41,6 +41,11 @@ def kmeans_anchors(rects: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
     return anchors[np.argsort(anchors[:, 2])]
 
 
+def even_angles(k: int) -> np.ndarray:
+    """``k`` grasp angles (k,) evenly spaced over [-pi/2, pi/2), each at the centre of its 180/k-degree sector."""
+    return -np.pi / 2 + (np.arange(k) + 0.5) * np.pi / k
+
+
 def angle_anchors(rects: np.ndarray, k: int) -> np.ndarray:
     """One size (the median w and h of ``rects`` (N, 5)) at ``k`` evenly spaced angles: (k, 3) of
     (w, h, theta), sorted by theta.  FCGN's design: the size is left to the regression, angles are
@@ -50,5 +55,4 @@ def angle_anchors(rects: np.ndarray, k: int) -> np.ndarray:
     if not len(r):
         raise ValueError("angle anchors need at least one rectangle with positive size")
     w, h = np.median(r[:, 2]), np.median(r[:, 3])
-    thetas = -np.pi / 2 + (np.arange(k) + 0.5) * np.pi / k
-    return np.column_stack([np.full(k, w), np.full(k, h), thetas])
+    return np.column_stack([np.full(k, w), np.full(k, h), even_angles(k)])

@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from grasp.models.anchors import even_angles
 from grasp.models.common import IMAGENET_MEAN, IMAGENET_STD, Normalize
 from grasp.models.efficientnet_lite import LITE_MEAN, LITE_STD, EfficientNetLite0
 
@@ -111,6 +112,10 @@ class SingleGraspNet(nn.Module):
             raise ValueError(f"hypotheses must be >= 1, got {k}")
         self.angle_branch = branch(2 * k)
         self.box_branch = branch(4 * k + (k if k > 1 else 0))  # x, y, w, h of each, then K confidence logits
+        if k > 1:  # start the hypotheses at even angles, so that each wins the labels of its own sector
+            with torch.no_grad():
+                two_theta = torch.as_tensor(2 * even_angles(k), dtype=torch.float32)
+                self.angle_branch[-1].bias.copy_(torch.stack([two_theta.cos(), two_theta.sin()], 1).reshape(-1))
         for m in self.features if config.backbone == "vgg19" else ():
             if isinstance(m, nn.Conv2d):  # He init (as torchvision's VGG): trainable from scratch
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")

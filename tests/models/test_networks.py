@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from grasp.models import build_model, load_checkpoint, save_checkpoint
+from grasp.models.anchors import even_angles
 from grasp.models.multigrasp import MultiGraspConfig, MultiGraspNet
 from grasp.models.singlegrasp import VGG19_LAYOUT, SingleGraspConfig, SingleGraspNet, vgg19_features
 from grasp.training.targets import build_targets
@@ -92,6 +93,8 @@ def test_singlegrasp_hypotheses_and_the_most_confident_one_served():
     assert served.shape == (3, 1, 5) and scores.shape == (3, 1)
     assert torch.equal(served[:, 0], rects[:, 1]) and torch.allclose(scores, torch.sigmoid(torch.tensor(9.0)))
     assert len({tuple(r.tolist()) for r in rects[0]}) == k  # distinct hypotheses from the start
+    start = SingleGraspNet(SingleGraspConfig(width_mult=0.125, hypotheses=k)).angle_branch[-1].bias.detach().numpy()
+    assert np.allclose(0.5 * np.arctan2(start[1::2], start[::2]), even_angles(k), atol=1e-6)
 
 
 def test_one_hypothesis_keeps_the_plain_nets_layers():
