@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from grasp_cli.recipe_stages import Context, _figures, flags, script
+from grasp_cli.recipe_stages import Context, _figures, flags, script, scripts
 
 DETECT = "loadtest/tools_cell_detect.py"
 
@@ -26,13 +26,14 @@ def export(ctx: Context, s: dict[str, Any]) -> dict:
 
 
 def choose(ctx: Context, s: dict[str, Any]) -> dict:
-    """Per-class thresholds on ``scenes`` validation scenes from ``start``, checked on as many fresh ones after."""
+    """Per-class thresholds on ``scenes`` validation scenes from ``start``, checked on as many fresh ones after (the
+    two halves side by side)."""
     out, raw = ctx.dir("choose"), ctx.onnx()
     start, scenes = int(s["start"]), int(s["scenes"])
     chosen_on, fresh = out / "validation-a.json", out / "validation-b.json"
-    for first, report, choose_flag in ((start, chosen_on, ["--choose"]), (start + scenes, fresh, [])):
-        script(ctx, DETECT, "--detector", raw, "--start", first, "--scenes", scenes, *choose_flag, "--detections",
-               "--quiet", "--out", report)
+    scripts(ctx, *((DETECT, "--detector", raw, "--start", first, "--scenes", scenes, *choose_flag, "--detections",
+                    "--quiet", "--out", report)
+                   for first, report, choose_flag in ((start, chosen_on, ["--choose"]), (start + scenes, fresh, []))))
     slim, joined = out / "cell-validation.json", out / "validation-joined.json"
     script(ctx, "scripts/join_validation.py", chosen_on, fresh, "--slim", slim, "--out", joined)
     script(ctx, "scripts/edge_margin.py", joined, "--split", start + scenes, "--margins", "",

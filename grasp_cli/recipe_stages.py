@@ -128,21 +128,36 @@ def grasp(*argv: Any, log: Path | None = None) -> None:
         raise StageError(f"`grasp {' '.join(args)}` failed with exit status {code}")
 
 
-def script(ctx: Context, *argv: Any, env: dict[str, str] | None = None) -> str:
-    """Run a script of this repository (``.py`` with this Python, ``.sh`` with bash; ``"-m", NAME``: a module) from
-    its root; returns its stdout."""
-    import os
-
+def _command(argv: tuple[Any, ...]) -> list[str]:
     args = [str(a) for a in argv]
     if args[0] == "-m":  # a module: python -m NAME ...
-        command = [sys.executable, *args]
-    else:
-        command = [sys.executable if args[0].endswith(".py") else "bash", str(CODE_ROOT / args[0]), *args[1:]]
-    proc = subprocess.run(command, cwd=CODE_ROOT, capture_output=True, text=True,
-                          env={**os.environ, "PYTHON": sys.executable, **(env or {})})
-    if proc.returncode:
-        raise StageError(f"`{' '.join(args)}` failed with exit status {proc.returncode}:\n{proc.stderr[-2000:]}")
-    return proc.stdout
+        return [sys.executable, *args]
+    return [sys.executable if args[0].endswith(".py") else "bash", str(CODE_ROOT / args[0]), *args[1:]]
+
+
+def scripts(ctx: Context, *commands: tuple[Any, ...], env: dict[str, str] | None = None) -> list[str]:
+    """Run scripts of this repository side by side (``.py`` with this Python, ``.sh`` with bash; ``"-m", NAME``: a
+    module) from its root, their stderr in the stage's commands.log; returns each one's stdout."""
+    import os
+
+    log = ctx.dir(ctx.stage or "scripts") / COMMANDS_LOG
+    with open(log, "a") as f:
+        f.writelines("$ " + " ".join(map(str, c)) + "\n" for c in commands)
+    environment = {**os.environ, "PYTHON": sys.executable, **(env or {})}
+    procs = [subprocess.Popen(_command(c), cwd=CODE_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=environment) for c in commands]
+    results = [(c, *p.communicate(), p.returncode) for c, p in zip(commands, procs, strict=True)]
+    with open(log, "a") as f:
+        f.writelines(err for _, _, err, _ in results)
+    for command, _, err, code in results:
+        if code:
+            raise StageError(f"`{' '.join(map(str, command))}` failed with exit status {code}:\n{err[-2000:]}")
+    return [out for _, out, _, _ in results]
+
+
+def script(ctx: Context, *argv: Any, env: dict[str, str] | None = None) -> str:
+    """Run one script (:func:`scripts`); returns its stdout."""
+    return scripts(ctx, argv, env=env)[0]
 
 
 def _objects(ctx: Context, settings: dict[str, Any]) -> dict[str, Any]:
