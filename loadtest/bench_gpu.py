@@ -27,7 +27,7 @@ CPU provider in the GPU batching mode): a check that the script works, never a G
 
 Usage, on a host with ``onnxruntime-gpu`` (docs/BENCHMARKS.md)::
 
-    PYTHONPATH=. python loadtest/bench_gpu.py --out docs/figures/bench-gpu.json
+    PYTHONPATH=. python loadtest/bench_gpu.py --out results/bench/bench-gpu.json
     PYTHONPATH=. nice -n 19 python loadtest/bench_gpu.py --quick --out runs/bench/gpu-quick.json
 """
 

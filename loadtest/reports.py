@@ -1,7 +1,7 @@
 """How the benchmark and load-test reports record paths (relative to the repository when inside it), and
 their contact sheets.
 
-A report committed under ``docs/`` must not carry this machine's absolute paths (a reader's checkout
+A report committed under ``results/`` must not carry this machine's absolute paths (a reader's checkout
 has none of them); a path outside the repository is kept as given.
 """
 

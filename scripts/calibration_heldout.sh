@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # Calibration of the shipped multi-grasp score on held-out trials: objects 900-999, randomised physics, ranks 1..5
 # of 30 single-object + 5 clutter scenes per seed, seeds 1-4.  Writes runs/calibration-heldout/sS/ and
-# docs/figures/calibration-heldout.json + docs/figures/reliability-heldout.png (all seeds pooled).
+# results/calibration/calibration-heldout.json + results/calibration/reliability-heldout.png (all seeds pooled).
 # Usage: bash scripts/calibration_heldout.sh [SEEDS...]        (from any directory; MODEL=file.onnx for another model,
 # OUT=prefix for its figures: OUT.json, OUT.png, runs under runs/<basename of OUT>/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
-MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-docs/figures/calibration-heldout}
+MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-results/calibration/calibration-heldout}
 runs=runs/$(basename "$OUT")
 for s in "${seeds[@]}"; do
   "$PY" -m sim calibrate --model "$MODEL" --objects held-out --physics randomised --seed "$s" \
@@ -32,7 +32,7 @@ out = {"model": model, "seeds": seeds, "objects": "900-999", "ranks": 5,
        "trials": len(trials), "lift_rate": float(y.mean()), "mean_score": float(s.mean()),
        "reliability": reliability(s, y)}
 Path(f"{out_prefix}.json").write_text(json.dumps(out, indent=1) + "\n")
-png = "docs/figures/reliability-heldout.png" if out_prefix == "docs/figures/calibration-heldout" else f"{out_prefix}.png"
+png = "results/calibration/reliability-heldout.png" if out_prefix == "results/calibration/calibration-heldout" else f"{out_prefix}.png"
 reliability_diagram(s, y, png, f"{Path(model).stem}\nheld-out objects 900-999, seeds {', '.join(map(str, seeds))}")
 print(json.dumps({k: v for k, v in out.items() if k != "reliability"}))
 PY

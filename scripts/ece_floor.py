@@ -1,11 +1,11 @@
 """What a perfectly calibrated score would show: the ECE's sampling floor for the trials behind a calibration figure.
 
-Reads a ``scripts/calibration_heldout.sh`` summary (``docs/figures/calibration-heldout.json``): its pooled
+Reads a ``scripts/calibration_heldout.sh`` summary (``results/calibration/calibration-heldout.json``): its pooled
 reliability bins stand for the scores (each bin's trials at its mean score: the ECE sees only bin means),
 outcomes are drawn as Bernoulli(score), and the ECE of a seed's worth of trials (and of all of them) is
 computed 2,000 times (:func:`grasp.evaluation.calibration.ece_sampling_floor`).  Writes the JSON beside it.
 
-``python scripts/ece_floor.py [docs/figures/calibration-heldout.json] [OUT.json]``
+``python scripts/ece_floor.py [results/calibration/calibration-heldout.json] [OUT.json]``
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ PERCENTILES = (5, 50, 95)
 
 def main(argv: list[str] | None = None) -> None:
     args = argv or sys.argv[1:]
-    src = Path(args[0] if args else "docs/figures/calibration-heldout.json")
+    src = Path(args[0] if args else "results/calibration/calibration-heldout.json")
     out = Path(args[1] if len(args) > 1 else src.with_name("calibration-floor.json"))
     fig = json.loads(src.read_text())
     probs = np.concatenate([np.full(r["count"], r["mean_score"]) for r in fig["reliability"] if r["count"]])

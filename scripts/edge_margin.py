@@ -8,7 +8,7 @@ those thresholds, the recall on both parts and the false "found" on the scenes f
 
 ``python loadtest/tools_cell_detect.py --detector models/objdet-v6.onnx --start 50000 --scenes 1200 --detections
 --out runs/edge/validation-1200.json``, then
-``python scripts/edge_margin.py runs/edge/validation-1200.json --out docs/objects/edge-margin-validation.json``
+``python scripts/edge_margin.py runs/edge/validation-1200.json --out results/objects/edge-margin-validation.json``
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ per-frame detections as the committed validation report (``--slim``); the joined
 the second's, is what ``scripts/edge_margin.py`` reads to count recall and false "found" on the second part.
 
 ``python scripts/join_validation.py runs/objdet6/validation-a.json runs/objdet6/validation-b.json
---slim docs/objects/detector-v6-cell-validation.json --out runs/objdet6/validation-1200.json``
+--slim results/objects/detector-v6-cell-validation.json --out runs/objdet6/validation-1200.json``
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ picks the pipeline refits, each with the net's first grasp (red, refused) and th
 (green: turned or fitted; "Refitting refused grasps" in docs/ROBOT.md).  Needs a running service:
 ``python -m service --models models --grpc-port 50051 &``, then
 
-``python scripts/refit_figure.py --service 127.0.0.1:50051 --out docs/figures/refit.png``
+``python scripts/refit_figure.py --service 127.0.0.1:50051 --out results/robot/refit.png``
 
 Validation objects only: the held-out ones stay out of the pictures that explain a choice.
 """

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The simulated Baxter cell (robot pick --sim, held-out random_urdfs 900-999) with the shipped models and with
 # v3 side by side: seeds 1-4 x 30 trials each (seed 0 was used while developing).  Each model set is served by
-# its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in docs/figures/robot-cell/
-# and docs/figures/robot-pick-sim.json.
+# its own service on loopback.  Writes runs/robot-cell/<name>-sS.json, their copies in results/robot/robot-cell/
+# and results/robot/robot-pick-sim.json.
 # Usage: bash scripts/robot_cell.sh [SEEDS...]        (from any directory; SETS="name:models-folder[:model] ..." for other
 # model sets, SUMMARY=file for the summary's path, ATTEMPTS=N / CARRY=R / NO_REFIT=1 for robot pick --attempts /
 # --carry-speed-ratio / --no-refit; FINGER_GAP=M / TIP_CLEARANCE=M for the what-ifs --finger-gap / --tip-clearance)
@@ -15,7 +15,7 @@ mkdir -p runs/robot-cell runs/models-v3
 cp models/objdet-v6.onnx models/singlegrasp-v3.onnx runs/models-v3/  # no manifest: every *.onnx is served
 git show cd1e33f:models/multigrasp.onnx > runs/models-v3/multigrasp.onnx
 SETS=${SETS:-"shipped:models v3:runs/models-v3:multi"}  # name:folder[:model the robot asks for, default its own]
-SUMMARY=${SUMMARY:-docs/figures/robot-pick-sim.json}
+SUMMARY=${SUMMARY:-results/robot/robot-pick-sim.json}
 for set in $SETS; do
   name=${set%%:*} rest=${set#*:}
   dir=${rest%%:*} model=${rest#"${rest%%:*}"}
@@ -50,9 +50,9 @@ for name in names:
                  "first_attempt_per_seed": [r.get("first_attempt_success_rate") for r in reports]}
     print(name, f"{out[name]['mean']:.3f} ± {out[name]['stdev']:.3f}", rates, out[name]["outcomes"])
 summary.write_text(json.dumps(out, indent=1) + "\n")
-Path("docs/figures/robot-cell").mkdir(exist_ok=True)
+Path("results/robot/robot-cell").mkdir(parents=True, exist_ok=True)
 for name in names:
     for s in seeds:  # the per-trial records, so a rerun can be compared trial by trial
         src = Path(f"runs/robot-cell/{name}-s{s}.json")
-        Path(f"docs/figures/robot-cell/{src.name}").write_text(src.read_text())
+        Path(f"results/robot/robot-cell/{src.name}").write_text(src.read_text())
 PY

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Simulated grasp success of the shipped multi-grasp net (v4), v3 and the mask heuristic, side by side:
 # held-out objects 900-999, randomised physics, 30 single-object + 5 clutter scenes per seed, seeds 1-4
-# (none used to choose a model).  Writes runs/sim-compare/sS-*/results.json and docs/figures/sim-compare.json.
+# (none used to choose a model).  Writes runs/sim-compare/sS-*/results.json and results/sim/sim-compare.json.
 # Usage: bash scripts/sim_compare.sh [SEEDS...]        (from any directory)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -29,7 +29,7 @@ for s in sys.argv[1:]:
 out = {p: {k: {"per_seed": v, "mean": statistics.mean(v), "stdev": statistics.stdev(v)} for k, v in m.items()}
        for p, m in rows.items()}
 out["seeds"] = [int(s) for s in sys.argv[1:]]
-Path("docs/figures/sim-compare.json").write_text(json.dumps(out, indent=2))
+Path("results/sim/sim-compare.json").write_text(json.dumps(out, indent=2))
 for p, m in out.items():
     if p != "seeds":
         print(p, {k: f"{v['mean']:.3f} ± {v['stdev']:.3f}" for k, v in m.items()})

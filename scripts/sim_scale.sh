@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # Robustness to object scale: the shipped multi-grasp net and the mask heuristic on held-out objects 900-999
 # drawn at 0.5x and 2x their usual scale (sim evaluate --object-scale), 30 single-object scenes per seed,
-# seeds 1-4.  Writes runs/sim-scale/kK-sS/results.json and docs/figures/sim-scale.json.
+# seeds 1-4.  Writes runs/sim-scale/kK-sS/results.json and results/sim/sim-scale.json.
 # Usage: bash scripts/sim_scale.sh [SEEDS...]        (from any directory; MODEL=file.onnx for another model,
 # OUT=file.json for its summary, runs under runs/<basename of OUT without .json>/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
-MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-docs/figures/sim-scale.json}
+MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-results/sim/sim-scale.json}
 runs=runs/$(basename "$OUT" .json)
 for k in 0.5 2.0; do
   for s in "${seeds[@]}"; do

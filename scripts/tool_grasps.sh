@@ -3,7 +3,7 @@
 # single-tool scenes (seed 11, camera 0.45-0.55 m, randomised physics), 40 antipodal candidates on each tool,
 # executed with the cell's fingers (closed gap 16 mm, tips 6 mm up), with fingers that close fully, and with tips
 # 2 mm up.  The same seed gives the same candidates; only the outcomes differ.  About 4 min per geometry on 2 cores.
-# Usage: bash scripts/tool_grasps.sh [OUT=runs/tool-grasps]   writes docs/figures/tools/tool-grasps.{json,png}
+# Usage: bash scripts/tool_grasps.sh [OUT=runs/tool-grasps]   writes results/objects/tools/tool-grasps.{json,png}
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -13,5 +13,5 @@ for fingers in "cell 0.016 0.006" "closes-fully 0.0 0.006" "tips-2mm 0.016 0.002
   "$PY" -m sim generate --out "$OUT/$1" --scenes 120 --min-objects 1 --max-objects 1 --tools 1.0 --antipodal 40 \
       --closed-gap "$2" --tip-clearance "$3" --camera-height 0.45-0.55 --seed 11 --physics randomised --quiet
 done
-"$PY" scripts/tool_grasps.py docs/figures/tools/tool-grasps \
+"$PY" scripts/tool_grasps.py results/objects/tools/tool-grasps \
     "cell=$OUT/cell" "closes-fully=$OUT/closes-fully" "tips-2mm=$OUT/tips-2mm"

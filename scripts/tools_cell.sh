@@ -2,8 +2,8 @@
 # Fetching each of the six tools in the simulated Baxter cell (docs/OBJECTS.md, "The simulated Baxter fetching a
 # tool"): a service started from this checkout with the shipped models, then for every tool and seed
 # `robot pick --sim --object TOOL` on held-out tool scenes (seed k from scene 100000 + 1000 (k - 1), so the seeds
-# see different scenes), 20 % of the trials on scenes without the tool.  Reports: docs/objects/cell/TOOL-seedK.json,
-# the table: docs/objects/cell/summary.json (python scripts/tools_cell_table.py).
+# see different scenes), 20 % of the trials on scenes without the tool.  Reports: results/objects/cell/TOOL-seedK.json,
+# the table: results/objects/cell/summary.json (python scripts/tools_cell_table.py).
 # Usage: scripts/tools_cell.sh [TRIALS=10] [SEEDS="1 2 3 4"]   (MODELS=folder, OUT=reports folder to change them;
 # TOOLS="hammer wrench" for some tools only, e.g. two runs side by side with their own GRPC_PORT / HTTP_PORT;
 # RULE=nearest_centroid for the service's other grasp rule on the object; SCENE_BASE=50000 for the validation
@@ -16,7 +16,7 @@ SEEDS=${2:-"1 2 3 4"}
 PY=${PYTHON:-python}
 GRPC_PORT=${GRPC_PORT:-50233}
 HTTP_PORT=${HTTP_PORT:-18233}
-OUT=${OUT:-docs/objects/cell}
+OUT=${OUT:-results/objects/cell}
 MODELS=${MODELS:-models}
 RULE=${RULE:-highest_score}
 SCENE_BASE=${SCENE_BASE:-100000}

@@ -1,7 +1,7 @@
 """The table of ``scripts/tools_cell.sh``: per tool, delivered rate (present-tool trials) as mean +- stdev over the
 seeds, failure breakdown and arm motions on absent-tool trials; writes ``DIR/summary.json`` and prints markdown.
 
-``python scripts/tools_cell_table.py docs/objects/cell``
+``python scripts/tools_cell_table.py results/objects/cell``
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def markdown(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    folder = Path((argv or sys.argv[1:] or ["docs/objects/cell"])[0])
+    folder = Path((argv or sys.argv[1:] or ["results/objects/cell"])[0])
     summary = summarise(folder)
     (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(markdown(summary))
