@@ -2,7 +2,8 @@
 
 Executes the model's top grasp with its width times each K on the same single-object and clutter scenes
 (``sim.evaluate``) and writes ``OUT/sweep.json``; the K with the best mean of single-object and clutter
-attempt success is printed as the choice (``grasp calibrate --opening-scale K``).
+attempt success (:func:`sim.choice.choose_opening`) is printed as the choice (``grasp calibrate
+--opening-scale K``).
 
 Usage: python scripts/opening_sweep.py MODEL.onnx OUT [--scales 1.0 1.15 1.3 1.45 1.6] [--seed 100]
 """
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.choice import choose_opening
 from sim.evaluate import validation_sweep
 from sim.planners import ModelPlanner, OnnxModel
 from sim.scene import Observation
@@ -48,7 +50,7 @@ def main() -> None:
     planners = [ScaledOpening(model, k) for k in args.scales]
     by_name = validation_sweep(planners, args.out, args.seed, args.single, args.clutter)
     rows = {p.factor: by_name[p.name] for p in planners}
-    best = max(rows, key=lambda k: (rows[k]["single"] + rows[k]["clutter_attempts"]) / 2)
+    best = choose_opening(rows).chosen
     (args.out / "sweep.json").write_text(json.dumps({"model": str(args.model), "config": vars(args) | {
         "model": str(args.model), "out": str(args.out)}, "rows": rows, "chosen": best}, indent=1))
     for k, r in rows.items():

@@ -4,6 +4,7 @@ DEFAULT_ANTIPODAL = 8  # antipodal candidates per object
 DEFAULT_RANDOM = 4  # random candidates per object
 TRAIN_OBJECTS = "0-899"  # the only objects data generation accepts
 EVAL_OBJECTS = "900-999"  # held-out random_urdfs: the default of evaluate
+RESULTS = "results.json"  # what sim evaluate writes into its --out folder (read by sim.choice's scripts)
 CAMERA_HEIGHT_RANGE = (0.60, 0.70)  # m above the table, randomised scenes (sim.randomise)
 ENGINES = ("local", "ray")  # how sim generate runs its per-scene work (sim.engines)
 HELDOUT_TOOL_SCENE_START = 100_000  # first held-out tool scene index (robot --sim --object, bench_objects)

@@ -26,14 +26,13 @@ import numpy as np
 from tqdm import tqdm
 
 from grasp.geometry import to_corners
-from sim.defaults import EVAL_OBJECTS
+from sim.defaults import EVAL_OBJECTS, RESULTS
 from sim.objects import VALIDATION_OBJECTS, parse_objects
 from sim.planners import Planner
 from sim.randomise import DrawOptions
 from sim.scene import IMAGE_SIZE, PHYSICS_MODES, SceneSpec, World, make_scene
 from sim.trial import execute, scene_layout
 
-RESULTS = "results.json"
 SHEET_COLUMNS = 8
 SHEET_TILE = 168
 SHEET_BORDER = 5
