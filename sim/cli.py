@@ -139,20 +139,27 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
         "spanner, file) instead of a random_urdfs object (default 0)",
     )
     g.add_argument(
+        "--fingers",
+        default=None,
+        metavar="cell|CONFIG.yaml",
+        help="label with a cell's fingers: the gap they close to and the fingertips' lowest height, read from its "
+        "calibration (gripper.min_opening, gripper.table_clearance; cell: the simulated cell's, "
+        "sim.cell.fingers.CELL_CONFIG); default: the simulated gripper's, sim.gripper.SIM_FINGERS",
+    )
+    g.add_argument(
         "--closed-gap",
         type=float,
         default=None,
         metavar="M",
-        help="gap the fingers close to, in metres (default: the simulated gripper's, fully closed; the simulated "
-        "cell's Baxter: 0.016)",
+        help="gap the fingers close to, in metres (default: --fingers', else the simulated gripper's, fully closed)",
     )
     g.add_argument(
         "--tip-clearance",
         type=float,
         default=None,
         metavar="M",
-        help="the fingertips' lowest height above the table, in metres (default: the simulated gripper's, "
-        "sim.gripper.SIM_FINGERS; the simulated cell's Baxter: 0.006)",
+        help="the fingertips' lowest height above the table, in metres (default: --fingers', else the simulated "
+        "gripper's)",
     )
     g.add_argument(
         "--engine",
@@ -204,11 +211,28 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     c.set_defaults(func=_calibrate)
 
 
+def _finger_fields(args: argparse.Namespace) -> dict:
+    """``closed_gap`` / ``tip_clearance`` of ``GenerateConfig``: ``--fingers``' (a cell's calibration), each
+    overridden by its own flag; none given: the config's defaults."""
+    given = {k: v for k in ("closed_gap", "tip_clearance") if (v := getattr(args, k)) is not None}
+    if args.fingers is None:
+        return given
+    from sim.cell.fingers import fingers_from
+
+    fingers = fingers_from(args.fingers)
+    return {"closed_gap": fingers.closed_gap, "tip_clearance": fingers.tip_clearance, **given}
+
+
 def _generate(args: argparse.Namespace) -> int:
     from sim.engines import EngineError
     from sim.generate import GenerateConfig, generate
     from sim.objects import ReservedObjectError
 
+    try:
+        fingers = _finger_fields(args)
+    except ValueError as exc:  # robot.calibration.CalibrationError: no calibration
+        print(f"error: --fingers: {exc}", file=sys.stderr)
+        return 2
     cfg = GenerateConfig(
         scenes=args.scenes,
         n_antipodal=args.antipodal,
@@ -217,7 +241,7 @@ def _generate(args: argparse.Namespace) -> int:
         n_model=args.model_grasps,
         camera_height=args.camera_height,
         tool_fraction=args.tools,
-        **{k: v for k in ("closed_gap", "tip_clearance") if (v := getattr(args, k)) is not None},
+        **fingers,
         **_scene_fields(args),
     )
     try:

@@ -62,9 +62,9 @@ class Fingers:
     """How far the fingers close (inner gap, m) and how close to the table the fingertips may go (m).
 
     The default, :data:`SIM_FINGERS`, is this simulation's gripper (fingers that close fully, 4 mm
-    clearance).  The simulated cell's Baxter (robot/configs/sim_fixed_camera.yaml) closes to a 16 mm gap
-    (``min_opening``: its narrow fingers in the slot the cell uses) and keeps 6 mm clear
-    (``table_clearance``); labels made with ``Fingers(0.016, 0.006)`` are grasps that gripper can make.
+    clearance).  A cell's calibration says its own (``gripper.min_opening``: the simulated Baxter's narrow
+    fingers in the slot it uses close to 16 mm; ``gripper.table_clearance``): :func:`sim.cell.fingers.cell_fingers`
+    reads them, and labels made with those are grasps that gripper can make.
     """
 
     closed_gap: float = 0.0

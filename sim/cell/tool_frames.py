@@ -30,7 +30,8 @@ from tqdm import tqdm
 from grasp.data.tool_scenes import IMAGES, LABELS, MANIFEST
 from grasp.framing import DEFAULT_SCALE, scale_for
 from grasp.objdet_post import detector_frame_scale, detector_image
-from robot.calibration import CONFIGS, load_calibration
+from robot.calibration import load_calibration
+from sim.cell.fingers import CELL_CONFIG
 from sim.cell.tools import PlacedObject, place_tool_scene
 from sim.cell.world import SimWorld, stdout_to_stderr
 from sim.defaults import VALIDATION_TOOL_SCENE_START
@@ -38,7 +39,7 @@ from sim.tool_scenes import TOOL_IMAGE_SIZE, ToolWorld, make_tool_scene, scene_s
 
 __all__ = ["tool_boxes", "write_cell_frames"]
 
-DEFAULT_CONFIG = str(CONFIGS / "sim_fixed_camera.yaml")
+DEFAULT_CONFIG = str(CELL_CONFIG)
 DETECTOR_OBJECT_SCALE = DEFAULT_SCALE  # detector px per Cornell px of the shipped detector (objdet v2+ metadata)
 MIN_BOX_SIDE_PX = 2.0  # a box narrower than this in the detector image (cut by the framing) is dropped
 

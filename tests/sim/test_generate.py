@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 from grasp.data import CornellDataset
+from robot.calibration import load_calibration
+from sim.cell.fingers import CELL_CONFIG
 from sim.cli import main
 from sim.planners import OnnxModel
 from sim.spec import ToolSceneSpec, is_tool
@@ -157,12 +159,13 @@ def test_generator_options_clutter_of_8_tools_scale_camera(tmp_path):
 
 
 def test_the_cells_fingers_relabel_the_same_candidates(dataset, tmp_path):
-    """``--closed-gap``/``--tip-clearance``: the same scenes and rectangles, executed with the cell's fingers."""
+    """``--fingers cell``: the same scenes and rectangles, executed with the fingers the simulated cell's
+    calibration describes (its closed gap and table clearance)."""
     out = tmp_path / "cell"
-    cell = ["--closed-gap", "0.016", "--tip-clearance", "0.006"]
-    assert main(["generate", "--out", str(out), "--workers", "1", *TINY, *cell]) == 0
+    assert main(["generate", "--out", str(out), "--workers", "1", *TINY, "--fingers", "cell"]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["closed_gap"] == 0.016 and manifest["tip_clearance"] == 0.006
+    gripper = load_calibration(CELL_CONFIG).gripper
+    assert manifest["closed_gap"] == gripper.min_opening > 0 and manifest["tip_clearance"] == gripper.table_clearance
     for name in ("pcd100000trials.json", "pcd100001trials.json"):
         full, narrow = (json.loads((d / name).read_text()) for d in (dataset, out))
         assert [t["rect"] for t in full] == [t["rect"] for t in narrow] and full
@@ -199,6 +202,8 @@ def test_a_model_labels_its_own_grasps(dataset, tmp_path, shipped_multigrasp):
     [
         (["--closed-gap", "0.2"], "closed_gap"),
         (["--tip-clearance", "-0.01"], "tip_clearance"),
+        (["--fingers", "cell", "--closed-gap", "0.2"], "closed_gap"),  # the flag overrides the cell's gap
+        (["--fingers", "no-such.yaml"], "cannot read calibration"),
         (["--object-scale", "2-1"], "LO <= HI"),
         (["--camera-height", "0.1-0.7"], "camera height"),
         (["--camera-height", "0.7-0.8", "--no-randomise"], "randomised"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim.cell.fingers import CELL, fingers_from
 from sim.gripper import GRASP_DEPTH, MAX_OPENING, PARK_POSITION, TIP_CLEARANCE, Fingers
 from sim.labels import LABEL_JAW_PX, LABEL_PAD_PX
 from sim.scene import TABLE_Z, LightSpec, ObjectSpec, SceneSpec, TableSpec
@@ -101,8 +102,7 @@ def test_grasp_depth_of_a_concave_mug(world):
     assert execute(world, spec, pose, 0).success
 
 
-# The simulated cell's Baxter (robot/configs/sim_fixed_camera.yaml: gripper.min_opening, gripper.table_clearance)
-CELL_FINGERS = Fingers(closed_gap=0.016, tip_clearance=0.006)
+CELL_FINGERS = fingers_from(CELL)  # the simulated cell's Baxter: fingers that close to 16 mm
 THIN = 0.012  # m: a cube narrower than the cell's closed gap
 
 
@@ -123,6 +123,7 @@ def thin_cube(world):
 def test_fingers_that_close_to_a_gap_miss_what_is_narrower(world, thin_cube):
     """The same rectangle on a 12 mm cube: fingers that close fully lift it, the cell's 16 mm gap closes on air."""
     spec, obs, rect = thin_cube
+    assert CELL_FINGERS.closed_gap > THIN
     assert execute(world, spec, obs.plan(rect), 0).success
     pose = obs.plan(rect, CELL_FINGERS)
     assert pose.closed_gap == CELL_FINGERS.closed_gap
