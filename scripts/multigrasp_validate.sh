@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 models=$1 out=$2
 mkdir -p "$out/tools" runs/robot-cell
-export PYTHON=$PY MODELS=$models OUT=$out/tools SCENE_BASE=50000
+export PYTHON=$PY MODELS=$models OUT=$out/tools SCENE_BASE=$("$PY" -m sim.defaults VALIDATION_TOOL_SCENE_START)
 TOOLS="hammer screwdriver wrench" GRPC_PORT=50311 HTTP_PORT=18311 bash scripts/tools_cell.sh 30 "1 2" > "$out/tools-a.log" &
 a=$!
 TOOLS="pliers spanner file" GRPC_PORT=50312 HTTP_PORT=18312 bash scripts/tools_cell.sh 30 "1 2" > "$out/tools-b.log"

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.choice import choose_opening
+from sim.defaults import OPENING_SCALES
 from sim.evaluate import validation_sweep
 from sim.planners import ModelPlanner, OnnxModel
 from sim.scene import Observation
@@ -41,7 +42,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model", type=Path)
     ap.add_argument("out", type=Path)
-    ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.15, 1.3, 1.45, 1.6])
+    ap.add_argument("--scales", type=float, nargs="+", default=list(OPENING_SCALES))
     ap.add_argument("--single", type=int, default=120)
     ap.add_argument("--clutter", type=int, default=30)
     ap.add_argument("--seed", type=int, default=100)

@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 ckpt=$1 out=$2; shift 2
-scales=("$@"); [ ${#scales[@]} -gt 0 ] || scales=(1.0 1.15 1.3 1.45 1.6)
+scales=("$@"); [ ${#scales[@]} -gt 0 ] || read -ra scales <<< "$("$PY" -m sim.defaults OPENING_SCALES)"
 TRIALS=${TRIALS:-30}
 mkdir -p "$out"
 for k in "${scales[@]}"; do

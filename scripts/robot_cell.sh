@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
-seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
+seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || read -ra seeds <<< "$("$PY" -m sim.defaults HELDOUT_SEEDS)"
 TRIALS=${TRIALS:-30}
 mkdir -p runs/robot-cell runs/models-v3
 cp models/objdet-v6.onnx models/singlegrasp-v3.onnx runs/models-v3/  # no manifest: every *.onnx is served
@@ -37,9 +37,10 @@ done
 import json, statistics, sys
 from collections import Counter
 from pathlib import Path
+from sim.defaults import EVAL_OBJECTS
 summary, names = Path(sys.argv[1]), [s.split(":")[0] for s in sys.argv[2].split()]
 seeds = [int(s) for s in sys.argv[3:]]
-out = {"seeds": seeds, "objects": "random_urdfs 900-999 (held out)", "config": "robot/configs/sim_fixed_camera.yaml"}
+out = {"seeds": seeds, "objects": f"random_urdfs {EVAL_OBJECTS} (held out)", "config": "robot/configs/sim_fixed_camera.yaml"}
 for name in names:
     reports = [json.loads(Path(f"runs/robot-cell/{name}-s{s}.json").read_text()) for s in seeds]
     rates = [r["success_rate"] for r in reports]

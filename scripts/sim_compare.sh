@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
-seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
+seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || read -ra seeds <<< "$("$PY" -m sim.defaults HELDOUT_SEEDS)"
 mkdir -p runs && git show cd1e33f:models/multigrasp.onnx > runs/multigrasp-v3.onnx   # v3 as shipped before v4
 common=(--single 30 --clutter 5 --objects held-out --physics randomised --quiet)
 for s in "${seeds[@]}"; do
@@ -16,18 +16,14 @@ for s in "${seeds[@]}"; do
       --seed "$s" --out "runs/sim-compare/s$s-v3"
 done
 "$PY" - "${seeds[@]}" <<'PY'
-import json, statistics, sys
+import json, sys
 from pathlib import Path
-rows = {}
-for s in sys.argv[1:]:
-    for part in ("v4", "v3"):
-        res = json.loads(Path(f"runs/sim-compare/s{s}-{part}/results.json").read_text())
-        for planner in res["single"]:
-            for key, table in (("single_success", "single"), ("clutter_attempt_success", "clutter")):
-                rate = res[table][planner]["attempt_success_rate" if table == "clutter" else "success_rate"]
-                rows.setdefault(planner, {}).setdefault(key, []).append(rate)
-out = {p: {k: {"per_seed": v, "mean": statistics.mean(v), "stdev": statistics.stdev(v)} for k, v in m.items()}
-       for p, m in rows.items()}
+from sim.choice import seed_table
+from sim.defaults import RESULTS
+results = [json.loads(Path(f"runs/sim-compare/s{s}-{part}/{RESULTS}").read_text())
+           for s in sys.argv[1:] for part in ("v4", "v3")]
+out = {p: {k: {f: row[f] for f in ("per_seed", "mean", "stdev")} for k, row in m.items()}
+       for p, m in seed_table(results).items()}
 out["seeds"] = [int(s) for s in sys.argv[1:]]
 Path("results/sim/sim-compare.json").write_text(json.dumps(out, indent=2))
 for p, m in out.items():

@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
-seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || seeds=(1 2 3 4)
+seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || read -ra seeds <<< "$("$PY" -m sim.defaults HELDOUT_SEEDS)"
 MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-results/sim/sim-scale.json}
 runs=runs/$(basename "$OUT" .json)
 for k in 0.5 2.0; do
@@ -20,9 +20,10 @@ done
 "$PY" - "$MODEL" "$OUT" "$runs" "${seeds[@]}" <<'PY'
 import json, statistics, sys
 from pathlib import Path
+from sim.defaults import EVAL_OBJECTS
 model, summary, runs = sys.argv[1:4]
 seeds = sys.argv[4:]
-out = {"model": model, "seeds": [int(s) for s in seeds], "objects": "900-999", "single_scenes_per_seed": 30}
+out = {"model": model, "seeds": [int(s) for s in seeds], "objects": EVAL_OBJECTS, "single_scenes_per_seed": 30}
 for k in ("0.5", "2.0"):
     for planner in ("multigrasp", "heuristic"):
         rates = [json.loads(Path(f"{runs}/k{k}-s{s}/results.json").read_text())["single"][planner]["success_rate"]

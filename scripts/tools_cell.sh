@@ -12,14 +12,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TRIALS=${1:-10}
-SEEDS=${2:-"1 2 3 4"}
 PY=${PYTHON:-python}
+SEEDS=${2:-$("$PY" -m sim.defaults HELDOUT_SEEDS)}
 GRPC_PORT=${GRPC_PORT:-50233}
 HTTP_PORT=${HTTP_PORT:-18233}
 OUT=${OUT:-results/objects/cell}
 MODELS=${MODELS:-models}
 RULE=${RULE:-highest_score}
-SCENE_BASE=${SCENE_BASE:-100000}
+SCENE_BASE=${SCENE_BASE:-$("$PY" -m sim.defaults HELDOUT_TOOL_SCENE_START)}
 mkdir -p "$OUT" runs/tools-cell
 GRASP_SESSIONS=1 nice -n 10 "$PY" -m service --models "$MODELS" --grpc-port "$GRPC_PORT" --http-port "$HTTP_PORT" \
     --host 127.0.0.1 > "runs/tools-cell/service-$GRPC_PORT.log" 2>&1 &
@@ -30,7 +30,7 @@ TOOLS=${TOOLS:-"hammer screwdriver wrench pliers spanner file"}
 for tool in $TOOLS; do
   for seed in $SEEDS; do
     nice -n 10 "$PY" -m robot.cli pick --sim --config robot/configs/sim_fixed_camera.yaml ${ATTEMPTS:+--attempts "$ATTEMPTS"} ${CARRY:+--carry-speed-ratio "$CARRY"} ${NO_REFIT:+--no-refit} ${FINGER_GAP:+--finger-gap "$FINGER_GAP"} ${TIP_CLEARANCE:+--tip-clearance "$TIP_CLEARANCE"} \
-        --service "127.0.0.1:$GRPC_PORT" --object "$tool" --trials "$TRIALS" --seed "$seed" --absent 0.2 \
+        --service "127.0.0.1:$GRPC_PORT" --object "$tool" --trials "$TRIALS" --seed "$seed" \
         --scene-start $((SCENE_BASE + 1000 * (seed - 1))) --rule "$RULE" --report "$OUT/$tool-seed$seed.json" \
         > /dev/null 2> "runs/tools-cell/$(basename "$OUT")-$tool-seed$seed.log"
     echo "$tool seed $seed: $(date -u +%T)"
