@@ -20,7 +20,7 @@ gripper:
   max_opening: 0.0576
   margin: 0.02
   finger_depth: 0.03
-  table_clearance: 0.006
+  table_clearance: 0.006  # with min_opening, the fingers sim generate --fingers cell labels with (sim.cell.fingers)
   finger_thickness: 0.01  # extended narrow fingers along the closing direction (baxter_description)
 workspace:
   min: [0.45, 0.0, -0.199]

@@ -6,6 +6,7 @@ settle loop, camera and render call) with the SDK's Baxter, and the ``robot pick
 * :mod:`sim.cell.picks` -- single held-out objects (``robot pick --sim``);
 * :mod:`sim.cell.tools` -- fetching a named tool from tool scenes (``--sim --object`` / ``--say``);
 * :mod:`sim.cell.trials` -- what both runs share (the timed service, the summary);
+* :mod:`sim.cell.fingers` -- a cell's fingers from its calibration, for labels (``sim generate --fingers``);
 * :mod:`sim.cell.markers` -- check points rendered for ``check-calibration --sim``.
 
 Each trial goes through the same pick pipeline as the real cell (:mod:`robot.pipeline`).
