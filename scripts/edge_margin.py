@@ -1,4 +1,4 @@
-"""Would ignoring detections at the frame's border free the spanner's threshold?  (docs/OBJECTS.md, "Absent tools")
+"""Would ignoring detections at the frame's border free the spanner's threshold?  (docs/HISTORY.md, "Absent tools")
 
 Reads a ``loadtest/tools_cell_detect.py --detections`` report of validation scenes (each frame's detections,
 physical framing) and, per margin, drops every detection whose box comes within that many pixels of the
