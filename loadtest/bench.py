@@ -37,7 +37,6 @@ import io
 import json
 import os
 import re
-import resource
 import secrets
 import signal
 import ssl
@@ -61,6 +60,7 @@ from reports import report_args
 from grasp.framing import DEFAULT_SCALE, frame_to_input
 from grasp.postprocess import rank_grasps
 from grasp_rpc.v1 import grasp_pb2, grasp_pb2_grpc
+from service.descriptors import file_limit_setter
 
 REPO = Path(__file__).resolve().parent.parent
 CORNELL = REPO.parent / "shared" / "data" / "cornell-crops"
@@ -176,15 +176,11 @@ class Server:
         self.tls = tls
         env = {**env, **(tls.server_env() if tls else {})}
 
-        def limit_files() -> None:
-            if file_limit is not None:
-                resource.setrlimit(resource.RLIMIT_NOFILE, (file_limit, file_limit))
-
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "service", "--models", str(models_dir), "--host", "127.0.0.1",
              "--http-port", "0", "--grpc-port", "0"],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, **env},
-            preexec_fn=limit_files, cwd=code)
+            preexec_fn=file_limit_setter(file_limit), cwd=code)
         self.log: list[str] = []
         found = threading.Event()
         self.url = self.grpc_target = ""

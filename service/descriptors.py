@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import resource
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,17 @@ def raise_file_limit() -> int:
         except (ValueError, OSError) as e:  # a sandbox may refuse; the budget then follows the soft limit
             log.warning("could not raise the open-file limit from %d to %d: %s", soft, target, e)
     return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
+
+
+def file_limit_setter(limit: int | None) -> Callable[[], None]:
+    """A ``preexec_fn`` that starts a child (a service under test or benchmark) with ``ulimit -n limit``, soft and
+    hard; None: the parent's limit."""
+
+    def set_limit() -> None:
+        if limit is not None:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (limit, limit))
+
+    return set_limit
 
 
 @dataclass(frozen=True)

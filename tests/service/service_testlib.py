@@ -10,7 +10,6 @@ import io
 import os
 import queue
 import re
-import resource
 import ssl
 import subprocess
 import sys
@@ -28,6 +27,7 @@ from PIL import Image
 from grasp.framing import frame_to_input
 from grasp.postprocess import grasps_to_json, rank_grasps
 from service.app import Service
+from service.descriptors import file_limit_setter
 from service.engine import find_model
 from service.settings import Settings
 
@@ -44,14 +44,10 @@ class ServiceProcess:
     def __init__(self, models_dir: Path, file_limit: int | None = None, **env: str) -> None:
         """``file_limit``: the process's ``RLIMIT_NOFILE``, soft and hard (as ``ulimit -n`` would set it)."""
 
-        def limit_files() -> None:
-            if file_limit is not None:
-                resource.setrlimit(resource.RLIMIT_NOFILE, (file_limit, file_limit))
-
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "service", "--models", str(models_dir), "--host", "127.0.0.1",
              "--http-port", "0", "--grpc-port", "0"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=limit_files,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=file_limit_setter(file_limit),
             env={**os.environ, "GRASP_WARMUP_RUNS": "1", **env})
         self.lines: queue.Queue[str] = queue.Queue()
         self.log: list[str] = []
