@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Fetching each of the six tools in the simulated Baxter cell (docs/OBJECTS.md; v1 figures: docs/HISTORY.md, "The simulated Baxter fetching a
-# tool"): a service started from this checkout with the shipped models, then for every tool and seed
+# Fetching each of the six tools in the simulated Baxter cell (docs/OBJECTS.md; v1 figures: docs/HISTORY.md, "The simulated Baxter fetching a tool"):
+# a service started from this checkout with the shipped models, then for every tool and seed
 # `robot pick --sim --object TOOL` on held-out tool scenes (seed k from scene 100000 + 1000 (k - 1), so the seeds
 # see different scenes), 20 % of the trials on scenes without the tool.  Reports: results/objects/cell/TOOL-seedK.json,
 # the table: results/objects/cell/summary.json (python scripts/tools_cell_table.py).
