@@ -68,7 +68,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=REPO / "loadtest" / "reports" / "arch.json")
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench" / "bench-arch.json")
     args = ap.parse_args()
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1

@@ -87,7 +87,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", type=Path, nargs="+", default=[REPO / "models"], help="folders or .onnx files")
     ap.add_argument("--seconds", type=float, default=5.0, help="per measurement")
-    ap.add_argument("--out", type=Path, default=REPO / "loadtest" / "reports" / "models.json")
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench" / "bench-models.json")
     args = ap.parse_args()
     cores = os.cpu_count() or 1
     report = {"cpu_count": cores, "onnxruntime": ort.__version__, "repeats": REPEATS, "models": {}}
