@@ -48,6 +48,7 @@ from grasp.framing import frame_to_input
 LAYOUT_GRASP = "grasp"
 LAYOUT_ULTRALYTICS = "ultralytics"
 OBJDET_MODEL_NAME = "objdet"
+OBJDET_OUTPUT_NAMES = ("boxes", "scores")  # the grasp layout's outputs (input: grasp.onnx_contract.INPUT_NAME)
 PAD_VALUE = 114
 ULTRALYTICS_INPUT_SCALE = 1.0 / 255.0
 DEFAULT_CONF = 0.25  # detectors whose metadata has no conf_threshold
@@ -374,8 +375,8 @@ def decode_outputs(
     ``info.nms``)."""
     conf = info.thresholds() if conf is None else conf
     if info.layout == LAYOUT_GRASP:
-        return decode_grasp_layout(outputs["boxes"][index], outputs["scores"][index], info.classes, conf, iou, max_det,
-                                   info.nms == NMS_AGNOSTIC)
+        boxes, scores = (outputs[name][index] for name in OBJDET_OUTPUT_NAMES)
+        return decode_grasp_layout(boxes, scores, info.classes, conf, iou, max_det, info.nms == NMS_AGNOSTIC)
     (out,) = outputs.values()
     return decode_ultralytics(out[index], info.classes, conf, iou, max_det, info.nms == NMS_AGNOSTIC)
 

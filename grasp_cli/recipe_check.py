@@ -61,8 +61,8 @@ def check_settings(recipe: Recipe) -> None:
     for stage in recipe.stages:
         if stage.kind not in table:
             raise RecipeError(f"{recipe.path}: stage {stage.kind} is not one of the {recipe.model} stages "
-                              f"({', '.join(table)}; the detector trains with python -m grasp.training.objdet, "
-                              "docs/HISTORY.md)")
+                              f"({', '.join(table)}; the detector trains with `grasp train --model objdet`, "
+                              "docs/OBJECTS.md)")
         command, own = table[stage.kind]
         for label, settings in (("", stage.settings), (".smoke", stage.smoke)):
             where = f"{recipe.path}: stages.{stage.kind}{label}"

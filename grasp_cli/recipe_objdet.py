@@ -1,4 +1,4 @@
-"""The detector's recipe stages: ``export.objdet``, its per-class thresholds chosen on validation tool scenes, and
+"""The detector's recipe stages: ``grasp export``, its per-class thresholds chosen on validation tool scenes, and
 the held-out cell-frame figures (what the objdet version scripts ran; docs/HISTORY.md), as child processes.
 
 The thresholds are v4's no-false-found rule (``loadtest/tools_cell_detect.py --choose``) on the cell frames of the
@@ -12,16 +12,16 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from grasp_cli.recipe_stages import Context, _figures, flags, script, scripts
+from grasp_cli.recipe_stages import Context, _export, _figures, flags, script, scripts
 
 DETECT = "loadtest/tools_cell_detect.py"
 
 
 def export(ctx: Context, s: dict[str, Any]) -> dict:
-    """The checkpoint exported (``symmetries``: averaged over them), as the raw model the thresholds are chosen on."""
+    """The checkpoint exported by ``grasp export`` (its contract and parity checks; ``symmetries``: averaged over
+    them), as the raw model the thresholds are chosen on."""
     out = ctx.dir("export") / "objdet-raw.onnx"
-    script(ctx, "-m", "export.objdet", ctx.checkpoint(), out, "--version", f"{ctx.recipe.version}-raw",
-           *flags({k: v for k, v in s.items() if k == "symmetries"}))
+    _export(ctx, ctx.checkpoint(), out, f"{ctx.recipe.version}-raw", s.get("symmetries", ""))
     return {"onnx": str(out), "figures": []}
 
 

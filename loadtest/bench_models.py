@@ -73,11 +73,10 @@ def _complexity(meta: dict[str, str]) -> dict[str, float]:
     try:
         from grasp.models import build_model
         from grasp.models.complexity import count_macs, count_params
-        from grasp.models.objdet import ObjDet, ObjDetConfig
     except ImportError:  # torch not installed: skip the counts
         return {}
     config, arch = json.loads(meta["config"]), _arch(meta)
-    model = ObjDet(ObjDetConfig.from_dict(config)) if arch == "objdet" else build_model(arch, config)
+    model = build_model(arch, config)  # a grasp net or the detector (grasp.models.ARCHS)
     views = len(json.loads(meta.get(SYMMETRIES_KEY, '[""]')))
     gflops = 2 * count_macs(model, int(meta["input_size"])) / 1e9 * views
     return {"params_M": count_params(model) / 1e6, "gflops": gflops}

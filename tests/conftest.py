@@ -46,6 +46,18 @@ def shipped_multigrasp(tmp_path_factory) -> Path:
     return out / "multigrasp.onnx"
 
 
+@pytest.fixture(scope="session")
+def tool_scenes(tmp_path_factory) -> Path:
+    """A tiny rendered tool-scene root (``sim.tool_scenes``): 4 ``train`` and 2 ``heldout`` scenes."""
+    from sim.tool_scenes import ToolSceneConfig, write_dataset
+
+    root = tmp_path_factory.mktemp("toolscenes")
+    cfg = ToolSceneConfig(tools=(1, 2), distractors=(0, 1))
+    write_dataset(root, "train", 4, cfg, progress=False)
+    write_dataset(root, "heldout", 2, cfg, progress=False)
+    return root
+
+
 PAIRS_PER_KIND = 1000
 PAIR_SEED = 20240601
 # Pythagorean directions (a, b, c), a^2 + b^2 = c^2: rectangles along them have integer corners.

@@ -1,10 +1,13 @@
-"""The two grasp networks, their configs, and checkpoint save / load.
+"""The two grasp networks and the tool detector, their configs, and checkpoint save / load.
 
 A checkpoint is a plain dict saved with ``torch.save`` and read with
 ``weights_only=True`` (never a pickled module)::
 
-    {"arch": "multigrasp" | "singlegrasp", "config": {...}, "state_dict": {...},
+    {"arch": "multigrasp" | "singlegrasp" | "objdet", "config": {...}, "state_dict": {...},
      "train_config": {...}, "metrics": {...}, "epoch": int, "optimizer": {...}}
+
+Detector checkpoints written before the shared training loop (``models/checkpoints/objdet-v*.pt``) hold the
+same ``arch``, ``config`` and ``state_dict`` keys (with ``classes`` and no ``epoch``) and load alike.
 """
 
 from __future__ import annotations
@@ -16,11 +19,13 @@ import torch
 from torch import nn
 
 from grasp.models.multigrasp import MultiGraspConfig, MultiGraspNet
+from grasp.models.objdet import ObjDet, ObjDetConfig
 from grasp.models.singlegrasp import SingleGraspConfig, SingleGraspNet
 
 ARCHS: dict[str, tuple[type, type]] = {
     "multigrasp": (MultiGraspConfig, MultiGraspNet),
     "singlegrasp": (SingleGraspConfig, SingleGraspNet),
+    "objdet": (ObjDetConfig, ObjDet),
 }
 
 
@@ -37,6 +42,7 @@ def build_model(arch: str, config: dict[str, Any] | None = None) -> nn.Module:
 
 
 def arch_of(model: nn.Module) -> str:
+    """The ``ARCHS`` name of ``model``'s class."""
     for name, (_, net_cls) in ARCHS.items():
         if isinstance(model, net_cls):
             return name
@@ -69,5 +75,5 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> tuple[nn.Mod
     return model.eval(), ckpt
 
 
-__all__ = ["ARCHS", "MultiGraspConfig", "MultiGraspNet", "SingleGraspConfig", "SingleGraspNet",
-           "build_model", "load_checkpoint", "save_checkpoint"]
+__all__ = ["ARCHS", "MultiGraspConfig", "MultiGraspNet", "ObjDet", "ObjDetConfig", "SingleGraspConfig",
+           "SingleGraspNet", "build_model", "load_checkpoint", "save_checkpoint"]

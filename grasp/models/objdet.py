@@ -45,18 +45,15 @@ class ObjDetConfig:
     def num_classes(self) -> int:
         return len(self.classes)
 
+    @property
+    def normalization(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(mean, std) on the 0..255 scale, as the grasp nets' configs state theirs."""
+        return self.mean, self.std
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["classes"] = list(self.classes)
         return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> ObjDetConfig:
-        d = dict(d)
-        for k in ("classes", "widths", "mean", "std"):
-            if k in d:
-                d[k] = tuple(d[k])
-        return cls(**d)
 
 
 def cbs(cin: int, cout: int, stride: int = 1, kernel: int = 3) -> nn.Sequential:
@@ -163,29 +160,3 @@ class SymmetryAveraged(nn.Module):
         scores = torch.sigmoid(obj)[..., None] * torch.softmax(cls, dim=-1)
         n = image.shape[0]
         return boxes.unflatten(0, (-1, n)).mean(0), scores.unflatten(0, (-1, n)).mean(0)
-
-
-def save_objdet(path, model: ObjDet, metrics: dict | None = None, extra: dict | None = None) -> None:
-    """Checkpoint: state dict + config + class names (+ metrics)."""
-    torch.save(
-        {
-            "arch": ARCH,
-            "state_dict": model.state_dict(),
-            "config": model.config.to_dict(),
-            "classes": list(model.config.classes),
-            "metrics": metrics or {},
-            **(extra or {}),
-        },
-        path,
-    )
-
-
-def load_objdet(path, map_location: str = "cpu") -> tuple[ObjDet, dict]:
-    """Load a checkpoint written by :func:`save_objdet`; returns the model (eval mode) and the checkpoint."""
-    ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    if ckpt.get("arch") != ARCH:
-        raise ValueError(f"{path}: not an object-detector checkpoint (arch {ckpt.get('arch')!r})")
-    model = ObjDet(ObjDetConfig.from_dict(ckpt["config"]))
-    model.load_state_dict(ckpt["state_dict"])
-    model.eval()
-    return model, ckpt

@@ -37,7 +37,22 @@ class CachedSamples:
             setattr(self, name, getattr(self, name) * times)
 
 
-class GraspTrainingSet(Dataset):
+class EpochSeeded(Dataset):
+    """A training set whose augmentation is seeded by (seed, epoch, item): the same run draws the same batches,
+    resumed or not (the shared loop calls :meth:`set_epoch` before each epoch)."""
+
+    def __init__(self, seed: int) -> None:
+        self.seed, self.epoch = seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def rng(self, i: int) -> np.random.Generator:
+        """The random generator of item ``i`` in this epoch."""
+        return np.random.default_rng((self.seed, self.epoch, i))
+
+
+class GraspTrainingSet(EpochSeeded):
     """Augmented samples with the targets of one network.
 
     Items: ``image`` (Tensor[3, S, S] float 0..255) and, for ``multigrasp``,
@@ -48,20 +63,16 @@ class GraspTrainingSet(Dataset):
     def __init__(self, cache: CachedSamples, arch: str, augment_cfg: AugmentConfig, seed: int,
                  anchors: np.ndarray | None = None, stride: int = 16, size: int = 224,
                  ignore_radius: int = 0) -> None:
+        super().__init__(seed)
         self.cache, self.arch, self.aug, self.ignore_radius = cache, arch, augment_cfg, ignore_radius
         self.anchors, self.stride, self.size = anchors, stride, size
-        self.seed, self.epoch = seed, 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
 
     def __len__(self) -> int:
         return len(self.cache)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        rng = np.random.default_rng((self.seed, self.epoch, i))
         image, (pos, neg) = augment(self.cache.images[i], [self.cache.positives[i], self.cache.negatives[i]],
-                                    rng, self.aug)
+                                    self.rng(i), self.aug)
         item = {"image": torch.from_numpy(image).permute(2, 0, 1).float()}
         if self.arch == "multigrasp":
             labels, offsets = build_targets(pos, neg, self.anchors, self.size // self.stride, self.stride,

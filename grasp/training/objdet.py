@@ -6,31 +6,30 @@ the objectness); positive cells (heatmap >= :data:`POSITIVE_HEAT` and inside
 the box, the smallest box where they overlap, the centre cell always) learn
 the class (cross-entropy) and the box (GIoU loss, weighted by the heatmap).
 Augmentation: flips, 90-degree rotations (a top-down view has no preferred
-orientation), brightness / contrast / colour jitter.  AdamW, cosine decay,
-seeded; the checkpoint (state dict + config + class names + held-out mAP) is
-written every epoch.
+orientation), brightness / contrast / colour jitter, seeded per epoch and scene.
+Validation: mAP@0.5 on every root's ``heldout`` split.  The schedule, logs and
+checkpoints are the shared loop's (:mod:`grasp.training.loop`), as the grasp nets':
 
-``python -m grasp.training.objdet --data runs/objdet/data --out runs/objdet``
+``grasp train --model objdet --data runs/objdet/data --out runs/objdet``
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import time
-from dataclasses import asdict, dataclass
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from grasp.data.tool_scenes import ToolDataset, split_classes
 from grasp.evaluation.detection import mean_average_precision
-from grasp.models.objdet import ObjDet, ObjDetConfig, load_objdet, save_objdet
+from grasp.models.objdet import ObjDet, ObjDetConfig
 from grasp.objdet_post import decode_grasp_layout
+from grasp.training import loop
+from grasp.training.dataset import EpochSeeded
+from grasp.training.train import TrainConfig, data_repeats
 
 POSITIVE_HEAT = 0.5
 SIGMA_FRACTION = 1 / 6
@@ -39,25 +38,6 @@ FOCAL_ALPHA, FOCAL_BETA = 2.0, 4.0
 BOX_WEIGHT, CLS_WEIGHT = 2.0, 1.0
 BRIGHTNESS, CONTRAST, COLOUR = 25.0, 0.2, 0.08
 EVAL_CONF = 0.01
-
-
-@dataclass
-class ObjDetTrainConfig:
-    """Settings of a detector training run (recorded in the checkpoint)."""
-
-    data: str = "runs/objdet/data"  # dataset roots, comma-separated: every root's train and heldout splits are used
-    out: str = "runs/objdet"
-    epochs: int = 40  # objdet v4 and v5 (recipes/objdet.yaml's parent): 40, cut short by time_limit_s
-    batch_size: int = 16
-    lr: float = 3e-3
-    weight_decay: float = 5e-4
-    warmup_steps: int = 50
-    seed: int = 0
-    threads: int = 1
-    max_train: int = 0  # 0: all scenes
-    max_eval: int = 0
-    time_limit_s: float = 0.0  # wall-clock budget: the LR schedule follows elapsed time and stops at it; 0: none
-    init: str = ""  # a detector checkpoint to fine-tune from (same classes and input size); "": from scratch
 
 
 def load_split(root: Path, limit: int = 0) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], list[str]]:
@@ -75,11 +55,14 @@ def load_split(root: Path, limit: int = 0) -> tuple[np.ndarray, list[np.ndarray]
 
 
 def load_splits(
-    roots: list[Path], split: str, limit: int = 0
+    roots: list[Path], split: str, limit: int = 0, repeats: list[int] | None = None
 ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], list[str]]:
-    """:func:`load_split` of ``split`` under every root, concatenated (``limit`` per root); the class lists
-    must agree."""
-    parts = [load_split(r / split, limit) for r in roots]
+    """:func:`load_split` of ``split`` under every root, concatenated (``limit`` per root, each root's scenes
+    ``repeats`` times over); the class lists must agree."""
+    parts = []
+    for r, times in zip(roots, repeats or [1] * len(roots), strict=True):
+        images, boxes, labels, classes = load_split(r / split, limit)
+        parts.append((np.concatenate([images] * times), boxes * times, labels * times, classes))
     classes = parts[0][3]
     for r, part in zip(roots, parts, strict=True):
         if part[3] != classes:
@@ -162,8 +145,8 @@ def giou_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 def detection_loss(
     model: ObjDet, raw: torch.Tensor, heat: torch.Tensor, weight: torch.Tensor, cls: torch.Tensor, tbox: torch.Tensor
-) -> tuple[torch.Tensor, dict[str, float]]:
-    """Total loss and its parts for raw maps (N, 5 + C, h, w) and targets (N, K[, 4])."""
+) -> dict[str, torch.Tensor]:
+    """The loss terms (``total``, ``obj``, ``box``, ``cls``) of raw maps (N, 5 + C, h, w) and targets (N, K[, 4])."""
     obj, boxes, logits, _ = model.decode(raw)
     p = torch.sigmoid(obj).clamp(1e-4, 1 - 1e-4)
     is_peak = heat >= 1.0
@@ -179,18 +162,19 @@ def detection_loss(
     else:
         l_box = l_cls = raw.sum() * 0
     total = l_obj + BOX_WEIGHT * l_box + CLS_WEIGHT * l_cls
-    return total, {"obj": float(l_obj.detach()), "box": float(l_box.detach()), "cls": float(l_cls.detach())}
+    return {"total": total, "obj": l_obj, "box": l_box, "cls": l_cls}
 
 
 @torch.no_grad()
-def evaluate_map(model: ObjDet, images: np.ndarray, boxes: list, labels: list, batch: int = 32) -> dict:
+def evaluate_map(model: ObjDet, images: np.ndarray, boxes: list, labels: list, batch: int = 32,
+                 device: torch.device | None = None) -> dict:
     """mAP@0.5 (and per class AP) of ``model`` on images (N, S, S, 3) with ground truth boxes / labels."""
     model.eval()
     preds = []
     for i in range(0, len(images), batch):
-        x = torch.from_numpy(images[i : i + batch].astype(np.float32)).permute(0, 3, 1, 2)
+        x = torch.from_numpy(images[i : i + batch].astype(np.float32)).permute(0, 3, 1, 2).to(device)
         b, s = model.predict(x)
-        for bb, ss in zip(b.numpy(), s.numpy(), strict=True):
+        for bb, ss in zip(b.cpu().numpy(), s.cpu().numpy(), strict=True):
             d = decode_grasp_layout(bb, ss, conf=EVAL_CONF)
             preds.append((d.boxes, d.scores, d.class_ids))
     gts = list(zip(boxes, labels, strict=True))
@@ -203,124 +187,68 @@ def _mean_of_known(values: list[float]) -> float:
     return float(np.mean(known)) if known else float("nan")
 
 
-def initial_model(init: str, classes: tuple[str, ...], input_size: int) -> ObjDet:
-    """A new detector for ``classes`` at ``input_size``, or the checkpoint ``init``'s (which must match them)."""
-    if not init:
+def initial_model(cfg: TrainConfig, classes: tuple[str, ...], input_size: int) -> ObjDet:
+    """A new detector for ``classes`` at ``input_size``, or the checkpoint ``cfg.init``'s (which must match them)."""
+    if not cfg.init:
         return ObjDet(ObjDetConfig(classes=classes, input_size=input_size))
-    model, _ = load_objdet(init)
+    model = loop.init_model(cfg)
     got = (model.config.classes, model.config.input_size)
     if got != (classes, input_size):
-        raise ValueError(f"{init}: classes and input size {got} differ from the data's {(classes, input_size)}")
-    return model.train()
+        raise ValueError(f"{cfg.init}: classes and input size {got} differ from the data's {(classes, input_size)}")
+    return model
 
 
-def train_objdet(cfg: ObjDetTrainConfig, progress: bool = True) -> dict:
-    """Train on every ``cfg.data`` root's ``train``, evaluate mAP@0.5 on their ``heldout`` each epoch (pooled;
-    per root as ``map50_by_data``); returns the summary."""
-    torch.manual_seed(cfg.seed)
-    torch.set_num_threads(cfg.threads)
-    rng = np.random.default_rng(cfg.seed)
-    roots, out = [Path(r) for r in cfg.data.split(",") if r], Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    images, boxes, labels, classes = load_splits(roots, "train", cfg.max_train)
-    ev_sets = {str(r): load_split(r / "heldout", cfg.max_eval) for r in roots}
+class ToolTrainingSet(EpochSeeded):
+    """Augmented tool scenes with their targets; items ``image`` (Tensor[3, S, S] float 0..255), ``heat``,
+    ``weight``, ``cls`` (Tensor[K]) and ``tbox`` (Tensor[K, 4])."""
+
+    def __init__(self, images: np.ndarray, boxes: list[np.ndarray], labels: list[np.ndarray], stride: int,
+                 seed: int) -> None:
+        super().__init__(seed)
+        self.images, self.boxes, self.labels, self.stride = images, boxes, labels, stride
+        self.grid = images.shape[1] // stride
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        x, b = augment(self.images[i], self.boxes[i], self.rng(i))
+        heat, weight, cls, tbox = build_objdet_targets(b, self.labels[i], self.grid, self.stride)
+        return {"image": torch.from_numpy(x).permute(2, 0, 1).contiguous(), "heat": torch.from_numpy(heat),
+                "weight": torch.from_numpy(weight), "cls": torch.from_numpy(cls), "tbox": torch.from_numpy(tbox)}
+
+
+def detector_task(cfg: TrainConfig, resumed: nn.Module | None, device: torch.device) -> loop.Task:
+    """The detector's part of the shared loop: every ``cfg.data`` root's ``train`` scenes (``data_repeat`` times
+    over), mAP@0.5 on their ``heldout`` each epoch (pooled as ``map50``, per root as ``map50_by_data``)."""
+    roots = [Path(r) for r in cfg.data]
+    images, boxes, labels, classes = load_splits(roots, "train", cfg.max_samples, data_repeats(cfg))
+    ev_sets = {str(r): load_split(r / "heldout", cfg.max_samples) for r in roots}
     for r, (*_, ev_classes) in ev_sets.items():
         if ev_classes != classes:
             raise ValueError(f"held-out classes {ev_classes} of {r} differ from training classes {classes}")
-    size = images.shape[1]
-    model = initial_model(cfg.init, tuple(classes), size)
-    mcfg = model.config
-    grid = size // mcfg.stride
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    steps_per_epoch = math.ceil(len(images) / cfg.batch_size)
-    total = steps_per_epoch * cfg.epochs
+    model = resumed if resumed is not None else initial_model(cfg, tuple(classes), images.shape[1])
 
-    def progress_at(step: int) -> float:
-        """Fraction of the run done: by steps, or by wall-clock time under a time limit (whichever is ahead)."""
-        done = step / total
-        if cfg.time_limit_s:
-            done = max(done, (time.time() - t0) / cfg.time_limit_s)
-        return min(done, 1.0)
+    def loss(net: nn.Module, m: nn.Module, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return detection_loss(m, net(batch["image"]), batch["heat"], batch["weight"], batch["cls"], batch["tbox"])
 
-    def lr_at(step: int) -> float:
-        if step < cfg.warmup_steps:
-            return cfg.lr * (step + 1) / cfg.warmup_steps
-        return cfg.lr * 0.5 * (1 + math.cos(math.pi * progress_at(step)))
+    def validate(m: nn.Module, on: torch.device) -> dict:
+        evs = {r: evaluate_map(m, *ev_set[:3], device=on) for r, ev_set in ev_sets.items()}
+        aps = [_mean_of_known(ap) for ap in zip(*(e["ap"] for e in evs.values()), strict=True)]
+        return {"map50": _mean_of_known([e["map"] for e in evs.values()]),  # the mean over the data roots
+                "ap50": dict(zip(classes, aps, strict=True)),
+                "map50_by_data": {r: e["map"] for r, e in evs.items()}}
 
-    t0, step, history = time.time(), 0, []
-    best = -1.0
-    for epoch in range(cfg.epochs):
-        model.train()
-        order = rng.permutation(len(images))
-        bar = tqdm(range(steps_per_epoch), desc=f"objdet epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
-        sums: dict[str, float] = {}
-        done = 0
-        for k in bar:
-            if progress_at(step) >= 1.0:
-                break
-            idx = order[k * cfg.batch_size : (k + 1) * cfg.batch_size]
-            xs, targets = [], []
-            for i in idx:
-                x, b = augment(images[i], boxes[i], rng)
-                xs.append(x)
-                targets.append(build_objdet_targets(b, labels[i], grid, mcfg.stride))
-            x = torch.from_numpy(np.stack(xs)).permute(0, 3, 1, 2).contiguous()
-            heat, weight, cls, tbox = (torch.from_numpy(np.stack(t)) for t in zip(*targets, strict=True))
-            for g in opt.param_groups:
-                g["lr"] = lr_at(step)
-            loss, parts = detection_loss(model, model(x), heat, weight, cls, tbox)
-            opt.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-            opt.step()
-            step += 1
-            done += 1
-            for key, v in parts.items():
-                sums[key] = sums.get(key, 0.0) + v
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
-        evs = {r: evaluate_map(model, *ev_set[:3]) for r, ev_set in ev_sets.items()}
-        ev = {
-            "map": _mean_of_known([e["map"] for e in evs.values()]),
-            "ap": [_mean_of_known(aps) for aps in zip(*(e["ap"] for e in evs.values()), strict=True)],
-        }
-        rec = {
-            "epoch": epoch + 1,
-            "seconds": round(time.time() - t0, 1),
-            "steps": step,
-            **{f"loss_{key}": v / max(done, 1) for key, v in sums.items()},
-            "map50": ev["map"],  # the mean over the data roots
-            "ap50": dict(zip(classes, ev["ap"], strict=True)),
-            "map50_by_data": {r: e["map"] for r, e in evs.items()},
-        }
-        history.append(rec)
-        with (out / "train.jsonl").open("a") as log:
-            log.write(json.dumps(rec) + "\n")
-        if progress:
-            print(json.dumps(rec))
-        extra = {"train_config": asdict(cfg), "history": history}
-        save_objdet(out / "last.pt", model, {"map50": ev["map"], "ap50": rec["ap50"]}, extra)
-        if ev["map"] > best:
-            best = ev["map"]
-            save_objdet(out / "best.pt", model, {"map50": ev["map"], "ap50": rec["ap50"]}, extra)
-        if progress_at(step) >= 1.0:
-            break
-    return {
-        "best_map50": best,
-        "history": history,
-        "classes": classes,
-        "train_scenes": len(images),
-        "heldout_scenes": sum(len(e[0]) for e in ev_sets.values()),
-    }
+    summary = {"classes": classes, "train_scenes": len(images),
+               "heldout_scenes": sum(len(e[0]) for e in ev_sets.values())}
+    return loop.Task(model, ToolTrainingSet(images, boxes, labels, model.config.stride, cfg.seed), loss, validate,
+                     best_key="map50", curves=("val_map50",), curve_label="held-out mAP@0.5", summary=summary)
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Command line: every field of :class:`ObjDetTrainConfig` as ``--name``."""
-    ap = argparse.ArgumentParser(description="Train the tool detector on simulated tool scenes.")
-    for k, v in asdict(ObjDetTrainConfig()).items():
-        ap.add_argument(f"--{k.replace('_', '-')}", type=type(v), default=v)
-    args = ap.parse_args(argv)
-    summary = train_objdet(ObjDetTrainConfig(**vars(args)))
-    print(json.dumps({k: v for k, v in summary.items() if k != "history"}, indent=1))
+    """The old entry point: names the command that replaced it."""
+    sys.exit("python -m grasp.training.objdet is gone: the detector trains through the shared loop with "
+             "`grasp train --model objdet --data ROOT[ ROOT...] --out RUN` (--max-samples for --max-train/--max-eval)")
 
 
 if __name__ == "__main__":

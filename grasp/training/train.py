@@ -1,34 +1,26 @@
-"""The training loop for both networks: Adam with weight decay and cosine LR decay, validation
-with the rectangle metric every epoch, weights-only checkpoints (last and best), resume,
-a JSON-lines log and a PNG of the curves.  Runs data-parallel under ``torchrun`` (gloo on CPU,
-nccl on GPUs) and on a GPU when one is present.
+"""A training run's settings (:class:`TrainConfig`) and the grasp nets' part of the shared loop
+(:mod:`grasp.training.loop`): Cornell / Jacquard data split by object or image, anchors, augmentation, targets,
+loss and the rectangle metric every epoch.  ``arch = "objdet"`` trains the tool detector through the same loop
+(:mod:`grasp.training.objdet`).
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import math
-import os
-import time
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-import torch.distributed as dist
-from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader
-from torch.utils.data.distributed import DistributedSampler
-from tqdm import tqdm
+from torch import nn
 
 from grasp.data import open_dataset, split_indices
 from grasp.data.augment import AugmentConfig
 from grasp.evaluation.predict import TorchPredictor, evaluate_predictor
 from grasp.losses import hypothesis_loss
-from grasp.models import build_model, load_checkpoint, save_checkpoint
+from grasp.models import build_model
 from grasp.models.anchors import angle_anchors, kmeans_anchors
 from grasp.models.efficientnet_lite import lite0_weights_path
+from grasp.training import loop
 from grasp.training.dataset import CachedSamples, GraspTrainingSet
 from grasp.training.losses import MultiGraspLossConfig, multigrasp_loss
 
@@ -42,10 +34,12 @@ class TrainConfig:
     The defaults are the schedule of the shipped multi-grasp lineage's root, multi-grasp v3 (its checkpoint is
     ``recipes/multigrasp.yaml``'s parent): 3 epochs at 1e-3 after 0.3 of warm-up, anchors at even angles, the first
     5 Lite0 units frozen.  Its trunk and ImageNet weights are the recipe's (``recipes/multigrasp-base.yaml``:
-    ``model``, ``backbone_weights``), and so are the fine-tunes that ship (``recipes/*.yaml``).
+    ``model``, ``backbone_weights``), and so are the fine-tunes that ship (``recipes/*.yaml``).  The detector's
+    (``arch = "objdet"``) are :data:`ARCH_DEFAULTS`'s; it reads ``data`` roots of tool scenes (each root's
+    ``train`` and ``heldout`` splits) and ignores the grasp nets' fields (split, anchors, losses, augmentation).
     """
 
-    arch: str = "multigrasp"
+    arch: str = "multigrasp"  # multigrasp | singlegrasp | objdet
     data: list[str] = field(default_factory=lambda: ["../shared/data/cornell-crops"])
     data_repeat: list[int] = field(default_factory=list)  # training copies per root per epoch; [] = 1 each
     data_format: str = "cornell"
@@ -56,6 +50,7 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     warmup_epochs: float = 0.3
+    warmup_steps: int = 0  # warm-up in steps instead of epochs; 0 = warmup_epochs
     seed: int = 0
     out: str = "runs/multigrasp"
     num_anchors: int = 6
@@ -71,22 +66,34 @@ class TrainConfig:
     threads: int = 0  # torch intra-op threads; 0 = torch's default
     max_steps: int = 0  # stop after this many steps (smoke tests); 0 = no limit
     max_samples: int = 0  # use only the first N samples of each split (smoke tests); 0 = all
+    time_limit_s: float = 0.0  # wall-clock budget: the cosine follows elapsed time when ahead, stops at it; 0 = none
+
+    @classmethod
+    def defaults(cls, arch: str) -> TrainConfig:
+        """The settings of ``arch`` before any flag: :data:`ARCH_DEFAULTS` over the class defaults."""
+        return cls(arch=arch, **ARCH_DEFAULTS.get(arch, {}))
 
 
-def _distributed() -> tuple[int, int]:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    return (dist.get_rank(), world) if world > 1 else (0, 1)
+# where an architecture's defaults differ from the grasp nets': the detector's are objdet v4's schedule (its
+# parent lineage: 40 epochs, cut short by time_limit_s in the runs that shipped; docs/HISTORY.md)
+ARCH_DEFAULTS: dict[str, dict] = {
+    "objdet": {"data": ["runs/objdet/data"], "out": "runs/objdet", "epochs": 40, "batch_size": 16, "lr": 3e-3,
+               "weight_decay": 5e-4, "warmup_steps": 50, "threads": 1},
+}
+
+
+def data_repeats(cfg: TrainConfig) -> list[int]:
+    """``cfg.data_repeat``, one count >= 1 per data root (1 each when empty)."""
+    repeats = cfg.data_repeat or [1] * len(cfg.data)
+    if len(repeats) != len(cfg.data) or min(repeats) < 1:
+        raise ValueError(f"data_repeat needs one count >= 1 per data root ({len(cfg.data)}), got {repeats}")
+    return repeats
 
 
 def _load_splits(cfg: TrainConfig, size: int) -> tuple[CachedSamples, CachedSamples]:
     """Training and validation samples of every root; a root's training samples repeated ``data_repeat`` times."""
-    repeats = cfg.data_repeat or [1] * len(cfg.data)
-    if len(repeats) != len(cfg.data) or min(repeats) < 1:
-        raise ValueError(f"data_repeat needs one count >= 1 per data root ({len(cfg.data)}), got {repeats}")
     train_parts, val_parts = [], []
-    for root, repeat in zip(cfg.data, repeats, strict=True):
+    for root, repeat in zip(cfg.data, data_repeats(cfg), strict=True):
         ds = open_dataset(root, cfg.data_format)
         tr, va = split_indices(ds.group_ids, cfg.split, cfg.val_fraction, cfg.seed)
         if cfg.max_samples:
@@ -116,43 +123,26 @@ def _anchors(cfg: TrainConfig, rects: np.ndarray) -> list[list[float]]:
     return anchors.round(4).tolist()
 
 
-def _lr_factor(step: int, total: int, warmup: int) -> float:
-    if step < warmup:
-        return (step + 1) / warmup
-    return 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
+def train(cfg: TrainConfig, progress: bool = True) -> dict:
+    """Run (or resume) a training run of ``cfg.arch`` through the shared loop; returns the best validation
+    metric (``best_top1``, the detector's ``best_map50``) and the number of epochs."""
+    if cfg.arch == "objdet":
+        from grasp.training.objdet import detector_task
+
+        return loop.run(cfg, detector_task, progress)
+    return loop.run(cfg, grasp_task, progress)
 
 
-def train(cfg: TrainConfig) -> dict:
-    """Run (or resume) a training run; returns the best validation metrics."""
-    rank, world = _distributed()
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed + rank)
-    cuda = torch.cuda.is_available()
-    device = torch.device("cuda", rank % torch.cuda.device_count()) if cuda else torch.device("cpu")
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
+def grasp_task(cfg: TrainConfig, resumed: nn.Module | None, device: torch.device) -> loop.Task:
+    """A grasp net's part of the loop: Cornell-format data, its anchors, targets, loss and rectangle metric."""
     model_cfg = dict(cfg.model)
     size = int(model_cfg.get("input_size", 224))
     train_set, val_set = _load_splits(cfg, size)
-    if rank == 0:
-        log.info("data: %d training / %d validation images (%s split)", len(train_set), len(val_set), cfg.split)
-
-    resume = out / "last.pt"
-    start_epoch, best, history, opt_state = 0, -1.0, [], None
-    if resume.exists():
-        model, ckpt = load_checkpoint(resume)
-        if ckpt["train_config"] != asdict(cfg):
-            log.warning("resuming %s whose saved config differs from the given one; using the saved model", resume)
-        start_epoch, best, history = ckpt["epoch"] + 1, ckpt["best"], ckpt["history"]
-        opt_state = ckpt["optimizer"]
-        if rank == 0:
-            log.info("resumed from %s at epoch %d", resume, start_epoch)
+    log.info("data: %d training / %d validation images (%s split)", len(train_set), len(val_set), cfg.split)
+    if resumed is not None:
+        model = resumed
     elif cfg.init:
-        model, init_ckpt = load_checkpoint(cfg.init)
-        if init_ckpt["arch"] != cfg.arch:
-            raise ValueError(f"--init {cfg.init} is a {init_ckpt['arch']} checkpoint, not {cfg.arch}")
-        log.info("initialised from %s (its architecture and anchors)", cfg.init)
+        model = loop.init_model(cfg)
     else:
         if cfg.arch == "multigrasp":
             model_cfg["anchors"] = _anchors(cfg, np.concatenate(train_set.positives))
@@ -163,71 +153,17 @@ def train(cfg: TrainConfig) -> dict:
             log.info("loaded %d backbone tensors from %s; froze the first %d layers", n, path, cfg.freeze_layers)
         else:
             log.info("no --backbone-weights: training the front from scratch")
-    model.to(device)
-    net = DistributedDataParallel(model) if world > 1 else model
     anchors = np.asarray(model.config.anchors) if cfg.arch == "multigrasp" else None
     stride = model.config.stride if cfg.arch == "multigrasp" else 1
     data = GraspTrainingSet(train_set, cfg.arch, AugmentConfig(**cfg.augment), cfg.seed, anchors, stride, size,
                             cfg.ignore_radius)
-    sampler = DistributedSampler(data, world, rank, seed=cfg.seed) if world > 1 else None
-    loader = DataLoader(data, cfg.batch_size, shuffle=sampler is None, sampler=sampler, drop_last=True,
-                        generator=torch.Generator().manual_seed(cfg.seed))
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    if opt_state:
-        opt.load_state_dict(opt_state)
-    steps_per_epoch = max(1, len(loader))
-    total_steps = cfg.epochs * steps_per_epoch
-    warmup = int(cfg.warmup_epochs * steps_per_epoch)
     loss_cfg = MultiGraspLossConfig(**cfg.multi_loss)
-    step = start_epoch * steps_per_epoch
 
-    for epoch in range(start_epoch, cfg.epochs):
-        data.set_epoch(epoch)
-        if sampler:
-            sampler.set_epoch(epoch)
-        net.train()
-        t0, sums, n = time.perf_counter(), {}, 0
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=rank != 0, leave=False)
-        for batch in bar:
-            for g in opt.param_groups:
-                g["lr"] = cfg.lr * _lr_factor(step, total_steps, warmup)
-            batch = {k: v.to(device) for k, v in batch.items()}
-            terms = _loss(net, model, batch, cfg, loss_cfg)
-            opt.zero_grad(set_to_none=True)
-            terms["total"].backward()
-            torch.nn.utils.clip_grad_norm_(params, 10.0)
-            opt.step()
-            step, n = step + 1, n + 1
-            for k, v in terms.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach())
-            bar.set_postfix(loss=f"{sums['total'] / n:.3f}")
-            if cfg.max_steps and step >= cfg.max_steps:
-                break
-        if rank == 0:
-            train_s = time.perf_counter() - t0
-            metrics = evaluate_predictor(TorchPredictor(model, device), val_set.images, val_set.positives)
-            row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"], "train_s": round(train_s, 1),
-                   **{f"loss_{k}": v / max(n, 1) for k, v in sums.items()},
-                   **{f"val_{k}": v for k, v in metrics.items()}}
-            history.append(row)
-            log.info("epoch %d: loss %.4f val top1 %.3f top5 %.3f (%.0f s)", epoch + 1, row["loss_total"],
-                     metrics["top1"], metrics["top5"], train_s)
-            with open(out / "log.jsonl", "a") as f:
-                f.write(json.dumps(row) + "\n")
-            extra = {"train_config": asdict(cfg), "epoch": epoch, "history": history, "metrics": metrics}
-            if metrics["top1"] > best:
-                best = metrics["top1"]
-                save_checkpoint(out / "best.pt", model, **extra, best=best, optimizer={})
-            save_checkpoint(out / "last.pt", model, **extra, best=best, optimizer=opt.state_dict())
-            plot_history(history, out / "curves.png")
-        if world > 1:
-            dist.barrier()
-        if cfg.max_steps and step >= cfg.max_steps:
-            break
-    if world > 1:
-        dist.destroy_process_group()
-    return {"best_top1": best, "epochs": len(history)}
+    def validate(net: nn.Module, on: torch.device) -> dict:
+        return evaluate_predictor(TorchPredictor(net, on), val_set.images, val_set.positives)
+
+    return loop.Task(model, data, lambda net, m, batch: _loss(net, m, batch, cfg, loss_cfg), validate,
+                     best_key="top1", curves=("val_top1", "val_top5"), curve_label="rectangle-metric accuracy")
 
 
 def _loss(net, model, batch, cfg: TrainConfig, loss_cfg: MultiGraspLossConfig) -> dict[str, torch.Tensor]:
@@ -240,28 +176,3 @@ def _loss(net, model, batch, cfg: TrainConfig, loss_cfg: MultiGraspLossConfig) -
     mc = model.config
     return hypothesis_loss(rects, logits, batch["gt"], batch["gt_mask"], cfg.loss, float(mc.input_size),
                            mc.wta_epsilon, mc.confidence_weight)
-
-
-def plot_history(history: list[dict], path: Path) -> None:
-    """Loss and validation accuracy against epoch, as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ep = [h["epoch"] for h in history]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    a.plot(ep, [h["loss_total"] for h in history], label="train loss")
-    a.set_xlabel("epoch")
-    a.set_ylabel("loss")
-    a.legend()
-    for k in ("val_top1", "val_top5"):
-        b.plot(ep, [h[k] for h in history], label=k)
-    b.set_xlabel("epoch")
-    b.set_ylabel("rectangle-metric accuracy")
-    b.set_ylim(0, 1)
-    b.grid(alpha=0.3)
-    b.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)

@@ -40,5 +40,5 @@ def test_an_unknown_setting_is_named_with_what_is_known(tmp_path, stages, messag
 
 
 def test_the_detector_recipe_has_no_train_stage(tmp_path):
-    with pytest.raises(RecipeError, match="stage train is not one of the objdet stages.*grasp.training.objdet"):
+    with pytest.raises(RecipeError, match="stage train is not one of the objdet stages.*grasp train --model objdet"):
         load_recipe(recipe(tmp_path, "objdet", train={}))

@@ -128,13 +128,11 @@ def test_symmetry_averaged_export_matches_torch_and_is_mirror_blind(tmp_path):
 
 
 def test_an_export_into_the_model_store_is_refused_before_any_work(tmp_path):
-    from export.objdet import export_objdet, stamp
+    from export.objdet import stamp
 
     store_file = manifest.SHIPPED_MODELS_DIR / "multigrasp-v99.onnx"
     with pytest.raises(manifest.ManifestError, match="is in the model store .*ship"):
         export_onnx(tmp_path / "no-such.pt", store_file)  # refused before the checkpoint is read
-    with pytest.raises(manifest.ManifestError, match="ship"):
-        export_objdet(tmp_path / "no-such.pt", store_file)
     with pytest.raises(manifest.ManifestError, match="ship"):
         stamp(manifest.load().path("objdet"), manifest.load().path("objdet"), "7", 0.5)
     assert not store_file.exists()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -113,7 +115,8 @@ def test_one_hypothesis_keeps_the_plain_nets_layers():
 
 
 @pytest.mark.parametrize("arch,cfg", [("multigrasp", {"anchors": [[20.0, 10.0, 0.3]]}),
-                                      ("singlegrasp", {"width_mult": 0.125})])
+                                      ("singlegrasp", {"width_mult": 0.125}),
+                                      ("objdet", {"classes": ["a", "b"], "input_size": 224})])
 def test_checkpoint_round_trip_is_weights_only(tmp_path, arch, cfg):
     model = build_model(arch, cfg)
     save_checkpoint(tmp_path / "m.pt", model, epoch=3)
@@ -123,3 +126,20 @@ def test_checkpoint_round_trip_is_weights_only(tmp_path, arch, cfg):
     x = torch.rand(1, 3, 224, 224) * 255
     with torch.no_grad():
         assert torch.allclose(model.eval().predict(x)[0], loaded.predict(x)[0])
+
+
+def test_the_shipped_detector_checkpoint_loads_as_every_checkpoint_does(tmp_path):
+    """objdet-v6.pt was written before the detector shared the grasp nets' format: it loads the same way, and
+    written again in that format it holds the same weights."""
+    from grasp.models.objdet import ObjDet
+
+    shipped = Path(__file__).resolve().parents[2] / "models" / "checkpoints" / "objdet-v6.pt"
+    model, ckpt = load_checkpoint(shipped)
+    assert isinstance(model, ObjDet) and not model.training and ckpt["arch"] == "objdet"
+    assert model.config.classes == tuple(ckpt["classes"]) and model.config.input_size == 256
+    assert model.config.normalization == (model.config.mean, model.config.std)
+    save_checkpoint(tmp_path / "again.pt", model, metrics=ckpt["metrics"])
+    again, raw = load_checkpoint(tmp_path / "again.pt")
+    assert raw["config"] == model.config.to_dict() and raw["normalization"]["mean"] == list(model.config.mean)
+    for name, value in model.state_dict().items():
+        assert torch.equal(again.state_dict()[name], value), name

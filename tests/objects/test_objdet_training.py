@@ -1,45 +1,54 @@
-"""The detector: a short seeded training run on a tiny tool-scene dataset, checkpoint, ONNX export with parity."""
+"""The detector: a short seeded training run on a tiny tool-scene dataset through the shared loop, checkpoint,
+ONNX export (``grasp export``'s exporter) with parity."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import onnx
 import pytest
 import torch
 
-from export.objdet import export_objdet, stamp
-from grasp.models.objdet import ObjDet, ObjDetConfig, SymmetryAveraged, load_objdet
+from export import export_onnx
+from export.objdet import stamp
+from export.onnx_export import PARITY_ATOL
+from grasp.models import build_model, load_checkpoint, save_checkpoint
+from grasp.models.objdet import ObjDet, ObjDetConfig, SymmetryAveraged
 from grasp.models.symmetry import SYMMETRIES
 from grasp.objdet_post import DEFAULT_CONF, LAYOUT_GRASP, OnnxObjectDetector
-from grasp.training.objdet import ObjDetTrainConfig, augment, build_objdet_targets, initial_model, train_objdet
+from grasp.training.objdet import augment, build_objdet_targets, initial_model
+from grasp.training.train import TrainConfig, train
 from sim.tool_scenes import ToolSceneConfig, write_dataset
 from sim.tools import TOOL_CLASSES
 
 SIZE = 256
 
 
-@pytest.fixture(scope="module")
-def tiny_data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("toolscenes")
-    cfg = ToolSceneConfig(tools=(1, 2), distractors=(0, 1))
-    write_dataset(root, "train", 4, cfg, progress=False)
-    write_dataset(root, "heldout", 2, cfg, progress=False)
-    return root
+def _cfg(data, out, **kw) -> TrainConfig:
+    """The detector's defaults, tiny: one batch of two scenes per step."""
+    roots = [str(d) for d in data] if isinstance(data, list) else [str(data)]
+    return replace(TrainConfig.defaults("objdet"), **{"data": roots, "out": str(out), "epochs": 1, "batch_size": 2,
+                                                      **kw})
 
 
-def test_training_run_checkpoint_and_export(tiny_data, tmp_path):
+def _rows(out) -> list[dict]:
+    return [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+
+
+def test_training_run_checkpoint_and_export(tool_scenes, tmp_path):
     out = tmp_path / "run"
-    summary = train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(out), epochs=2, batch_size=2), progress=False)
+    summary = train(_cfg(tool_scenes, out, epochs=2), progress=False)
     assert summary["train_scenes"] == 4 and summary["heldout_scenes"] == 2
-    assert len(summary["history"]) == 2 and 0.0 <= summary["best_map50"] <= 1.0
-    model, ckpt = load_objdet(out / "best.pt")
-    assert ckpt["classes"] == list(TOOL_CLASSES) and model.config.input_size == SIZE
-    lines = (out / "train.jsonl").read_text().splitlines()
-    assert json.loads(lines[-1])["epoch"] == 2
-    report = export_objdet(out / "best.pt", tmp_path / "objdet.onnx")
-    assert max(report.max_abs_diff.values()) < 1e-3
+    assert summary["epochs"] == 2 and 0.0 <= summary["best_map50"] <= 1.0
+    model, ckpt = load_checkpoint(out / "best.pt")
+    assert model.config.classes == TOOL_CLASSES and model.config.input_size == SIZE and ckpt["arch"] == "objdet"
+    rows = _rows(out)
+    assert [r["epoch"] for r in rows] == [1, 2] and rows[-1]["step"] == 4
+    assert set(rows[-1]["val_ap50"]) == set(TOOL_CLASSES) and rows[-1]["loss_total"] > 0
+    report = export_onnx(out / "best.pt", tmp_path / "objdet.onnx")
+    assert set(report.max_abs_diff) == {"boxes", "scores"} and max(report.max_abs_diff.values()) < PARITY_ATOL
     meta = {p.key: p.value for p in onnx.load(str(tmp_path / "objdet.onnx")).metadata_props}
     assert json.loads(meta["classes"]) == list(TOOL_CLASSES) and meta["model_name"] == "objdet"
     assert meta["object_scale"] == "0.7" and float(meta["conf_threshold"]) == DEFAULT_CONF
@@ -50,10 +59,10 @@ def test_training_run_checkpoint_and_export(tiny_data, tmp_path):
     assert len(res) == 5 and res.boxes.shape == (5, 4)
 
 
-def test_seeded_training_is_reproducible(tiny_data, tmp_path):
-    a = train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "a"), epochs=1, batch_size=2), False)
-    b = train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "b"), epochs=1, batch_size=2), False)
-    assert a["history"][0]["loss_obj"] == b["history"][0]["loss_obj"]
+def test_seeded_training_is_reproducible(tool_scenes, tmp_path):
+    train(_cfg(tool_scenes, tmp_path / "a"), progress=False)
+    train(_cfg(tool_scenes, tmp_path / "b"), progress=False)
+    assert _rows(tmp_path / "a")[0]["loss_obj"] == _rows(tmp_path / "b")[0]["loss_obj"] > 0
 
 
 def test_model_output_layout():
@@ -98,11 +107,12 @@ def test_symmetry_averaging_is_equivariant():
             SymmetryAveraged(model, bad)
 
 
-def test_symmetry_averaged_export_matches_torch(tiny_data, tmp_path):
-    train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "r"), epochs=1, batch_size=2), False)
-    report = export_objdet(tmp_path / "r" / "best.pt", tmp_path / "avg.onnx", symmetries=SYMMETRIES)
-    assert max(report.max_abs_diff.values()) < 1e-3 and json.loads(report.metadata["symmetries"]) == list(SYMMETRIES)
-    plain = export_objdet(tmp_path / "r" / "best.pt", tmp_path / "plain.onnx")
+def test_symmetry_averaged_export_matches_torch(tool_scenes, tmp_path):
+    train(_cfg(tool_scenes, tmp_path / "r"), progress=False)
+    report = export_onnx(tmp_path / "r" / "best.pt", tmp_path / "avg.onnx", symmetries=SYMMETRIES)
+    assert max(report.max_abs_diff.values()) < PARITY_ATOL
+    assert json.loads(report.metadata["symmetries"]) == list(SYMMETRIES)
+    plain = export_onnx(tmp_path / "r" / "best.pt", tmp_path / "plain.onnx")
     assert json.loads(plain.metadata["symmetries"]) == [""]
     det, ref = OnnxObjectDetector(tmp_path / "avg.onnx"), OnnxObjectDetector(tmp_path / "plain.onnx")
     frame = np.random.default_rng(3).integers(0, 256, (120, 160, 3), dtype=np.uint8)
@@ -166,35 +176,38 @@ def test_stamp_writes_per_class_thresholds(tmp_path):
             stamp(src, tmp_path / "d.onnx", "3", 0.63, class_thresholds=bad)
 
 
-def test_training_reads_several_datasets(tiny_data, tmp_path_factory, tmp_path):
+def test_training_reads_several_datasets(tool_scenes, tmp_path_factory, tmp_path):
     other = tmp_path_factory.mktemp("toolscenes-b")
     cfg = ToolSceneConfig(tools=(1, 1), distractors=(0, 0))
     write_dataset(other, "train", 2, cfg, start=10, progress=False)
     write_dataset(other, "heldout", 1, cfg, start=10, progress=False)
-    data = f"{tiny_data},{other}"
-    summary = train_objdet(ObjDetTrainConfig(data=data, out=str(tmp_path), epochs=1, batch_size=2), progress=False)
+    summary = train(_cfg([tool_scenes, other], tmp_path), progress=False)
     assert summary["train_scenes"] == 6 and summary["heldout_scenes"] == 3
-    rec = summary["history"][0]
-    assert set(rec["map50_by_data"]) == {str(tiny_data), str(other)}
-    assert rec["map50"] == pytest.approx(np.mean(list(rec["map50_by_data"].values())))
+    rec = _rows(tmp_path)[0]
+    assert set(rec["val_map50_by_data"]) == {str(tool_scenes), str(other)}
+    assert rec["val_map50"] == pytest.approx(np.mean(list(rec["val_map50_by_data"].values())))
+    repeated = train(_cfg([tool_scenes, other], tmp_path / "rep", data_repeat=[1, 2]), progress=False)
+    assert repeated["train_scenes"] == 8 and repeated["heldout_scenes"] == 3
 
 
-def test_fine_tuning_starts_from_the_checkpoint(tiny_data, tmp_path):
+def test_fine_tuning_starts_from_the_checkpoint(tool_scenes, tmp_path):
     first = tmp_path / "first"
-    train_objdet(ObjDetTrainConfig(data=str(tiny_data), out=str(first), epochs=1, batch_size=2), progress=False)
-    start, _ = load_objdet(first / "last.pt")
-    model = initial_model(str(first / "last.pt"), TOOL_CLASSES, SIZE)
+    train(_cfg(tool_scenes, first), progress=False)
+    start, _ = load_checkpoint(first / "last.pt")
+    tuning = _cfg(tool_scenes, tmp_path / "tuned", init=str(first / "last.pt"))
+    model = initial_model(tuning, TOOL_CLASSES, SIZE)
     for name, value in start.state_dict().items():
         assert torch.equal(model.state_dict()[name], value), name
     assert model.training
-    fresh = initial_model("", TOOL_CLASSES, SIZE)
+    fresh = initial_model(_cfg(tool_scenes, tmp_path), TOOL_CLASSES, SIZE)
     assert not torch.equal(fresh.state_dict()["cls.1.weight"], start.state_dict()["cls.1.weight"])
     with pytest.raises(ValueError, match="differ from the data"):
-        initial_model(str(first / "last.pt"), TOOL_CLASSES[:2], SIZE)
+        initial_model(tuning, TOOL_CLASSES[:2], SIZE)
+    save_checkpoint(tmp_path / "grasp.pt", build_model("singlegrasp", {"width_mult": 0.125}))
+    with pytest.raises(ValueError, match="not objdet"):  # a grasp net's checkpoint is no detector to tune
+        initial_model(replace(tuning, init=str(tmp_path / "grasp.pt")), TOOL_CLASSES, SIZE)
     # a fine-tuning run with no learning rate keeps the weights and records where it started
-    cfg = ObjDetTrainConfig(data=str(tiny_data), out=str(tmp_path / "tuned"), epochs=1, batch_size=2, lr=0.0,
-                            init=str(first / "last.pt"))
-    train_objdet(cfg, progress=False)
-    tuned, ckpt = load_objdet(tmp_path / "tuned" / "last.pt")
+    train(replace(tuning, lr=0.0), progress=False)
+    tuned, ckpt = load_checkpoint(tmp_path / "tuned" / "last.pt")
     assert ckpt["train_config"]["init"] == str(first / "last.pt")
     assert torch.allclose(tuned.state_dict()["cls.1.weight"], start.state_dict()["cls.1.weight"])
