@@ -10,7 +10,7 @@ service frames the detector's input for that camera (:func:`grasp.objdet_post.de
 training scale).  Boxes come from the camera's segmentation (:func:`tool_boxes`), mapped into the detector image.
 
 The layout is :mod:`grasp.data.tool_scenes`'s (``images/``, ``labels/``, ``manifest.json``), so the detector's
-training reads it unchanged (``grasp.training.objdet --data`` with this folder beside the top-down one).
+training reads it unchanged (``grasp train --model objdet --data`` with this folder beside the top-down one).
 Splits: ``train`` (the same scene seeds as the top-down training set) and ``heldout`` indices 0-199 (the
 detector's mAP set); the validation scenes (``sim.defaults.VALIDATION_TOOL_SCENE_START``) and the held-out
 figures' scenes (``sim.defaults.HELDOUT_TOOL_SCENE_START``) must stay out of any dataset: :func:`write_cell_frames`
