@@ -211,3 +211,10 @@ def test_fine_tuning_starts_from_the_checkpoint(tool_scenes, tmp_path):
     tuned, ckpt = load_checkpoint(tmp_path / "tuned" / "last.pt")
     assert ckpt["train_config"]["init"] == str(first / "last.pt")
     assert torch.allclose(tuned.state_dict()["cls.1.weight"], start.state_dict()["cls.1.weight"])
+
+
+def test_the_old_entry_point_names_the_command_that_replaced_it():
+    from grasp.training.objdet import main
+
+    with pytest.raises(SystemExit, match="grasp train --model objdet"):
+        main(["--data", "runs/objdet/data"])

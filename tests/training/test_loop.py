@@ -25,9 +25,13 @@ def _rows(out) -> list[dict]:
     return [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
 
 
-def test_the_detector_takes_two_steps_and_its_checkpoint_round_trips(tool_scenes, tmp_path):
+def test_the_detector_takes_two_steps_and_its_checkpoint_round_trips(tool_scenes, tmp_path, capsys):
+    from grasp_cli.main import main as grasp
+
     cfg = _detector(tool_scenes, tmp_path / "run")
-    result = train(cfg, progress=False)
+    assert grasp(["train", "--model", "objdet", "--data", str(tool_scenes), "--out", cfg.out, "--epochs", "1",
+                  "--batch-size", "2", "--max-steps", "2"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["epochs"] == 1 and result["train_scenes"] == 4 and not math.isnan(result["best_map50"])
     (row,) = _rows(tmp_path / "run")
     assert row["step"] == 2 and row["epoch"] == 1 and row["loss_total"] > 0
