@@ -10,13 +10,14 @@ import json
 import logging
 from dataclasses import fields, replace
 
+from grasp.models import ARCHS
 from grasp.training.train import TrainConfig
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a grasp network or the tool detector", description=__doc__)
     d, od = TrainConfig(), TrainConfig.defaults("objdet")
-    p.add_argument("--model", dest="arch", choices=["multigrasp", "singlegrasp", "objdet"], default=d.arch)
+    p.add_argument("--model", dest="arch", choices=list(ARCHS), default=d.arch)
     p.add_argument("--data", nargs="+", default=None,
                    help=f"dataset root(s) (default {d.data}; objdet: tool-scene roots with train/ and heldout/, "
                         f"default {od.data})")
