@@ -27,6 +27,7 @@ from pydantic import ValidationError
 
 from grasp.framing import scale_for
 from grasp.objects import RULES
+from robot import voice
 from robot.backends.base import BaxterBackend, RobotError, RobotUnavailable
 from robot.calibration import Calibration, CalibrationError, load_calibration
 from robot.commands import SYNONYMS, UnknownToolError, parse_command
@@ -38,6 +39,7 @@ from robot.selection import SelectionRule, object_request_rule
 from robot.settings import RobotSettings
 from robot.sources import CapturedFrame, FrameSource, RosTopicSource, open_source
 from robot.streaming import CameraStream, GraspClient, InsecureSettings, ServiceUnavailable
+from robot.voice import Heard, VoiceError
 
 __all__ = ["main", "build_parser", "with_frame_scale"]
 
@@ -57,6 +59,7 @@ class FlagError(Exception):
 FAILURES: tuple[tuple[type[Exception] | tuple[type[Exception], ...], int, int, str], ...] = (
     (CalibrationError, EXIT_CONFIG, logging.ERROR, "%s"),
     (FlagError, EXIT_CONFIG, logging.ERROR, "%s"),
+    (VoiceError, EXIT_CONFIG, logging.ERROR, "%s; nothing moved"),
     (InsecureSettings, EXIT_CONFIG, logging.ERROR, "security settings: %s; nothing moved"),
     (ServiceUnavailable, EXIT_SERVICE, logging.ERROR, "grasp service unavailable: %s; nothing moved"),
     (RobotUnavailable, EXIT_ROBOT, logging.ERROR, "robot unavailable: %s; nothing moved"),
@@ -157,12 +160,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--scene-start", type=int,
         help="--sim with --object/--say: first held-out tool scene (default: sim.defaults.HELDOUT_TOOL_SCENE_START)",
     )
-    pick.add_argument("--report", metavar="JSON", help="--sim: also write the JSON summary to this file")
+    pick.add_argument("--report", metavar="JSON", help="also write the JSON summary to this file (--sim: the "
+                      "trials'; else the attempts; with --say-wav/--listen: what was heard, its confidence, the tool)")
     pick.add_argument(
         "--object",
         help="pick this tool class: the service's detector finds it (e.g. pliers); with --sim: tool scenes",
     )
     pick.add_argument("--say", metavar="TEXT", help='a text command naming the tool, e.g. "give me the pliers"')
+    pick.add_argument("--say-wav", metavar="FILE", help="a spoken command: a 16-bit PCM WAV (the voice extra)")
+    pick.add_argument("--listen", action="store_true", help="a spoken command from the microphone (the voice extra)")
+    pick.add_argument("--voice-min-confidence", type=float, help="spoken commands heard below this confidence move "
+                      "nothing (default: robot.voice.MIN_CONFIDENCE, chosen on validation recordings)")
     pick.add_argument(
         "--classes", help=f"comma list of classes --say may name (default: {','.join(SYNONYMS)})", default=""
     )
@@ -230,12 +238,52 @@ def _source(s: RobotSettings, calib: Calibration, robot: BaxterBackend) -> Frame
     return open_source(s.source, pose_provider=pose_provider)
 
 
+def _classes(args: argparse.Namespace) -> list[str]:
+    """The classes a command may name (``--classes``, else the six tools)."""
+    return [c.strip() for c in args.classes.split(",") if c.strip()] or list(SYNONYMS)
+
+
+def _heard(args: argparse.Namespace, s: RobotSettings) -> tuple[Heard, float] | None:
+    """The spoken command of ``--say-wav`` / ``--listen`` and the monotonic time its speech ended (None
+    without either); the robot says what it heard."""
+    if not (args.say_wav or args.listen):
+        return None
+    if sum(map(bool, (args.say_wav, args.listen, args.say, args.object))) > 1:
+        raise FlagError("give one of --object, --say, --say-wav, --listen")
+    recogniser = voice.Recogniser(_classes(args), s.voice_min_confidence)
+    if args.listen:
+        pcm, ended = voice.listen(s.listen_max_s)
+    else:
+        pcm, ended = voice.read_wav(args.say_wav), None
+    heard = recogniser.hear(pcm)
+    ended = ended if ended is not None else time.monotonic() - heard.decode_s
+    LOG.info("heard %r (confidence %s): %s", heard.text, heard.to_json()["confidence"], heard.reason)
+    voice.say(heard.reply(), wait=not heard.accepted)  # a refusal waits for the reply; a pick need not
+    return heard, ended
+
+
+def _stamp_first_motion(robot: BaxterBackend, record: dict, since: float) -> None:
+    """Record in ``record`` the seconds from ``since`` to the robot's first joint motion."""
+    move = robot.move_to_joints
+
+    def stamped(*a, **k):  # noqa: ANN002, ANN003, ANN202 -- the backend's own signature
+        record.setdefault("speech_end_to_first_motion_s", round(time.monotonic() - since, 4))
+        return move(*a, **k)
+
+    robot.move_to_joints = stamped
+
+
+def _write_report(path: str | None, data: dict) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(data) + "\n")
+
+
 def _requested_object(args: argparse.Namespace) -> str | None:
     """The tool asked for by ``--object`` or ``--say`` (Refused, with the reason, for unknown words)."""
     if args.say:
-        classes = [c.strip() for c in args.classes.split(",") if c.strip()] or list(SYNONYMS)
         try:
-            return parse_command(args.say, classes).cls
+            return parse_command(args.say, _classes(args)).cls
         except UnknownToolError as e:
             raise Refused(str(e)) from None
     return args.object or None
@@ -336,7 +384,12 @@ def _with_fingers(calib: Calibration, args: argparse.Namespace) -> Calibration:
 def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     calib = _with_fingers(_with_pick_flags(load_calibration(args.config), args), args)
     s = with_frame_scale(s, calib)
-    wanted = _requested_object(args)
+    spoken = _heard(args, s)
+    record = {"voice": spoken[0].to_json()} if spoken else {}
+    if spoken and not spoken[0].accepted:
+        _write_report(args.report, {**record, "moved": False})
+        raise Refused(f"heard {spoken[0].text!r}: {spoken[0].reason}")
+    wanted = spoken[0].tool if spoken else _requested_object(args)
     label = wanted or s.label
     rule = _rule(s, label)
     if wanted:  # the service returns only grasps on it, ordered by its rule: see robot.selection
@@ -346,14 +399,14 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
     with GraspClient(s.stream_settings(label)) as client:
         client.wait_ready()
         if sim_run:
-            summary = sim_run(calib, client.detect, rule)
-            text = json.dumps(summary)
-            if args.report:
-                Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-                Path(args.report).write_text(text + "\n")
-            print(text)
+            summary = {**sim_run(calib, client.detect, rule), **record}
+            _write_report(args.report, summary)
+            print(json.dumps(summary))
             return EXIT_OK
         robot = connect_backend(s, calib.pick.limb)
+        if spoken:
+            _stamp_first_motion(robot, record, spoken[1])
+        attempts = []
         try:
             with _source(s, calib, robot) as source:
                 attempts = pick_until_held(
@@ -372,6 +425,10 @@ def cmd_pick(args: argparse.Namespace, s: RobotSettings) -> int:
             attempts[-1].raise_if_stopped()
         finally:
             robot.close()
+            done = [a.to_json() for a in attempts if a.done]
+            stopped = attempts[-1].reason if attempts and not attempts[-1].done else ""
+            moved = any(d["moved"] for d in done)
+            _write_report(args.report, {**record, "moved": moved, "attempts": done, "stopped": stopped})
     return EXIT_OK
 
 

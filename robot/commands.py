@@ -13,7 +13,17 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-__all__ = ["SYNONYMS", "ParsedCommand", "UnknownToolError", "parse_command"]
+__all__ = [
+    "ADDRESS",
+    "DETERMINERS",
+    "POLITENESS",
+    "REQUESTS",
+    "SYNONYMS",
+    "TAILS",
+    "ParsedCommand",
+    "UnknownToolError",
+    "parse_command",
+]
 
 SYNONYMS: dict[str, tuple[str, ...]] = {
     "hammer": ("claw hammer", "mallet", "sledge"),
@@ -23,49 +33,20 @@ SYNONYMS: dict[str, tuple[str, ...]] = {
     "spanner": ("combination spanner", "combination wrench", "open end wrench", "ring spanner", "box wrench"),
     "file": ("metal file", "rasp", "hand file"),
 }
-FILLER = {
-    "a",
-    "an",
-    "the",
-    "me",
-    "please",
-    "pls",
-    "could",
-    "can",
-    "would",
-    "you",
-    "i",
-    "need",
-    "want",
-    "give",
-    "hand",
-    "pass",
-    "bring",
-    "fetch",
-    "get",
-    "pick",
-    "up",
-    "grab",
-    "take",
-    "find",
-    "my",
-    "that",
-    "this",
-    "some",
-    "to",
-    "over",
-    "here",
-    "now",
-    "robot",
-    "baxter",
-    "hey",
-    "and",
-    "it",
-    "for",
-    "us",
-    "let",
-    "have",
-}
+# The spoken shape of a command, [address] [politeness] [request] [determiner] TOOL [tail], for the voice
+# grammar (robot.voice); the parser skips their words (FILLER) when it names what was asked.
+ADDRESS = ("hey robot", "hey baxter", "robot", "baxter")
+POLITENESS = ("please", "could you", "can you", "would you", "could you please", "can you please")
+REQUESTS = (
+    "give me", "hand me", "pass me", "bring me", "fetch", "fetch me", "get", "get me", "pick up", "grab", "take",
+    "find", "find me", "i need", "i want", "let me have", "can i have", "i would like",
+)
+DETERMINERS = ("the", "a", "an", "my", "that", "this", "some")
+TAILS = ("please", "now", "over here", "for me", "for us", "to me", "here")
+TYPED_ONLY = ("pls", "and", "it")  # words skipped in typed commands only
+FILLER = frozenset(
+    w for phrase in (*ADDRESS, *POLITENESS, *REQUESTS, *DETERMINERS, *TAILS, *TYPED_ONLY) for w in phrase.split()
+)
 _WORD = re.compile(r"[a-z0-9]+")
 
 

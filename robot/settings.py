@@ -15,6 +15,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from grasp import manifest
 from robot.streaming import CONNECT_TIMEOUT_S, DETECT_TIMEOUT_S, InsecureSettings, StreamSettings
+from robot.voice import LISTEN_MAX_S, MIN_CONFIDENCE
 
 __all__ = ["RobotSettings"]
 
@@ -46,6 +47,9 @@ class RobotSettings(BaseSettings):
     min_score: float = 0.0
     use_depth: bool = True  # False: back-project onto the table plane
     scale: float = 0.0  # network px per camera px sent to the service; 0: from the calibration (robot.cli)
+    # Spoken commands (robot.voice, the voice extra): the rejection threshold and the microphone's limit
+    voice_min_confidence: float = MIN_CONFIDENCE
+    listen_max_s: float = LISTEN_MAX_S
     # Security (docs/ROBOT.md#security): verify the service, identify this robot.  With service_ca_file
     # the client speaks TLS only and refuses a service whose certificate that CA did not sign.
     service_ca_file: Path | None = None  # PEM CA of the service's certificate; None: plaintext (warned)

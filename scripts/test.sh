@@ -17,7 +17,7 @@ PY=${PYTHON:-python3}
 # the package registries are reached over a flaky network: retry whole installs
 retry() { for i in 1 2 3; do "$@" && return 0; echo "retrying ($i): $*" >&2; sleep $((i * 10)); done; return 1; }
 retry .venv/bin/pip install -q --retries 10 --upgrade pip
-retry .venv/bin/pip install -q --retries 10 -e '.[serve,train,sim,robot,cluster,dev]'
+retry .venv/bin/pip install -q --retries 10 -e '.[serve,train,sim,robot,cluster,voice,dev]'
 .venv/bin/python -m robot.ros_env   # lets the venv see Debian's rospy (ROS 1) for the robot tests
 .venv/bin/ruff check .
 exec .venv/bin/python -m pytest "$@"
