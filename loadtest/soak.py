@@ -3,9 +3,9 @@
 The service runs with ``ulimit -n`` at ``--file-limit`` (soft and hard).  After a closed-loop sweep
 finds the HTTP knee (``bench.sweep``), the soak holds, for ``--duration-s``:
 
-* legitimate HTTP ``POST /grasps`` (640x480 JPEG) at ``--load`` x the knee, open loop, latency from the
-  intended send time; one request in :data:`NEW_CONNECTION_EVERY` on a new connection, the rest kept alive;
-* one gRPC ``DetectStream`` at 40 FPS;
+* one gRPC ``DetectStream`` at 40 FPS, and legitimate HTTP ``POST /grasps`` (640x480 JPEG) at the rest of
+  ``--load`` x the knee (the stream's frames run on the same engine), open loop, latency from the intended send
+  time; one request in :data:`NEW_CONNECTION_EVERY` on a new connection, the rest kept alive;
 * after ``--quiet-s`` of quiet, one burst of ``--burst`` slow or idle connections from one client
   (127.0.0.2), then a wave every ``--wave-every-s`` of another kind (``attacks.KINDS``, in turn), each
   from its own process (``loadtest/attacks.py``), as a second machine would.
@@ -56,6 +56,7 @@ WAVE_SIZE = 1500  # more than the HTTP budget at ulimit -n 1024, so the flood is
 GRPC_WAVE_SIZE = 300  # more than grpc_max_connections
 DEFAULT_DEADLINE_S = 10.0  # the service's header_timeout_s / body_timeout_s defaults
 BURST_KINDS = ("idle", "slow_headers")
+TRICKLE_S = 2.0  # a slow client's byte every this long: inside the deadlines, so only they close it
 
 
 @dataclass
@@ -142,7 +143,8 @@ async def wave(kind: str, n: int, port: int, at: float, deadline_s: float, rec: 
     started = time.monotonic()
     proc = await asyncio.create_subprocess_exec(
         sys.executable, str(ATTACKS), "--kind", kind, "--n", str(n), "--port", str(port), "--source", ATTACKER,
-        "--rate", "1000", "--hold-s", str(deadline_s + 10), "--deadline-s", str(deadline_s),
+        "--rate", "1000", "--trickle-s", str(TRICKLE_S), "--hold-s", str(deadline_s + 10),
+        "--deadline-s", str(deadline_s),
         stdout=asyncio.subprocess.PIPE)
     out, _ = await proc.communicate()
     summary = json.loads(out.decode()) if out else {"kind": kind, "error": f"attacker exited {proc.returncode}"}
@@ -257,7 +259,8 @@ def plot(report: dict, path: Path) -> None:
         for x in w:
             if x["attack"]:
                 a.axvspan(x["t_s"] / 60, (x["t_s"] + report["args"]["window_s_float"]) / 60, color="red", alpha=0.08)
-    fig.suptitle(f"soak: {report['analysis']['offered_per_s']} req/s (0.8 x knee) + 40 FPS stream, ulimit -n "
+    fig.suptitle(f"soak: {report['analysis']['offered_per_s']} req/s + {STREAM_FPS:g} FPS stream "
+                 f"({report['args']['load']} x the knee), ulimit -n "
                  f"{report['args']['file_limit']}; red: attack waves")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -272,7 +275,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--burst", type=int, default=5000, help="slow/idle connections in the burst (one client)")
     p.add_argument("--wave-every-s", type=float, default=120.0)
     p.add_argument("--window-s", type=float, default=30.0)
-    p.add_argument("--load", type=float, default=0.8, help="offered HTTP load as a fraction of the knee")
+    p.add_argument("--load", type=float, default=0.8, help="offered load (HTTP + the stream's frames) as a fraction "
+                   "of the HTTP knee")
     p.add_argument("--rate", type=float, help="offered HTTP requests/s (skips the knee sweep)")
     p.add_argument("--file-limit", type=int, default=1024)
     p.add_argument("--out", type=Path, default=REPO / "runs" / "soak" / "soak.json")
@@ -308,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
         if rate is None:
             print(f"finding the knee ({KNEE_LEVELS}, {KNEE_SECONDS:g} s each) ...", flush=True)
             knee = sweep(server.url, frames, KNEE_LEVELS, KNEE_SECONDS, server.proc.pid)["knee"]["throughput_per_s"]
-            rate = args.load * knee
+            rate = max(1.0, args.load * knee - STREAM_FPS)  # the stream's frames are load on the same engine
         print(f"soak: {rate:.1f} req/s + {STREAM_FPS:g} FPS for {args.duration_s:g} s", flush=True)
         rec = Records()
         t0, end = asyncio.run(soak(args, server, frames, rate, rec))
