@@ -31,8 +31,10 @@ LOG_TAIL_CHARS = 4000
 FRAME_W, FRAME_H = 640, 480
 MAX_BATCH = 4
 # The ops tests' service: one session micro-batching up to MAX_BATCH, so the batch-size panel moves.
+HEADER_TIMEOUT_S = 2.0  # short, so the load's one idle connection is closed (and counted) within it
 SERVICE_ENV = {"GRASP_SESSIONS": "1", "GRASP_MAX_BATCH": str(MAX_BATCH), "GRASP_MAX_WAIT_MS": "5",
-               "GRASP_WARMUP_RUNS": "1", "GRASP_DECODE_THREADS": "2", "GRASP_LOG_LEVEL": "INFO"}
+               "GRASP_WARMUP_RUNS": "1", "GRASP_DECODE_THREADS": "2", "GRASP_LOG_LEVEL": "INFO",
+               "GRASP_HEADER_TIMEOUT_S": str(HEADER_TIMEOUT_S)}
 
 
 def free_port() -> int:
@@ -150,6 +152,7 @@ class LoadCounts:
     stream_sent: int = 0
     stream_answered: int = 0
     stream_dropped: int = 0  # per the server's dropped_before on the last result
+    idle_closed: int = 0  # idle connections the service closed at its header deadline
 
 
 HTTP_ROUTE = "/grasps"
@@ -199,7 +202,8 @@ def mixed_load(url: str, grpc_target: str, seconds: float, http_rate: float, str
     Good JPEGs to both models (every ``OBJECT_EVERY``-th to ``multi`` asking for
     ``OBJECT_CLASS``), unsupported media types (415), truncated JPEGs (400),
     a bad ``top_k`` (422), and one DetectStream at ``stream_fps`` with a burst of
-    ``burst`` frames sent at once half-way (so the server drops some).
+    ``burst`` frames sent at once half-way (so the server drops some), and one connection that sends
+    nothing (closed at the header deadline).
     """
     counts = LoadCounts(Counter())
     lock = threading.Lock()
@@ -240,10 +244,18 @@ def mixed_load(url: str, grpc_target: str, seconds: float, http_rate: float, str
                 with lock:
                     counts.answered[(STREAM_ROUTE, status)] += 1
 
+    def idle_worker() -> None:
+        """One client that connects and sends nothing: the service closes it at its header deadline."""
+        host, port = url.rsplit("//", 1)[1].rsplit(":", 1)
+        with socket.create_connection((host, int(port)), timeout=seconds + START_TIMEOUT_S) as sock:
+            while sock.recv(4096):
+                pass
+        counts.idle_closed += 1
+
     workers = [threading.Thread(target=http_worker, args=("multi", http_rate, False)),
                threading.Thread(target=http_worker, args=("single", http_rate / 2, False)),
                threading.Thread(target=http_worker, args=("multi", http_rate / 4, True)),
-               threading.Thread(target=stream_worker)]
+               threading.Thread(target=stream_worker), threading.Thread(target=idle_worker)]
     errors: list[BaseException] = []
 
     def guarded(t: threading.Thread) -> None:

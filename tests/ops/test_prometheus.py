@@ -218,6 +218,11 @@ def _reasons(_values: list[float], results: list[list[dict]], _s: Scenario) -> N
     assert {r["metric"]["reason"] for r in results[0]} >= EXPECTED_REASONS
 
 
+def _connections_closed(_values: list[float], results: list[list[dict]], s: Scenario) -> None:
+    rates = {(r["metric"]["protocol"], r["metric"]["reason"]): float(r["value"][1]) for r in results[0]}
+    assert s.counts.idle_closed == 1 and rates[("http", "header_timeout")] > 0, rates
+
+
 def _stream_outcomes(_values: list[float], results: list[list[dict]], _s: Scenario) -> None:
     rates = {r["metric"]["outcome"]: float(r["value"][1]) for r in results[0]}
     assert set(rates) == {"received", "processed", "dropped"} and min(rates.values()) > 0, rates
@@ -241,6 +246,7 @@ PANEL_CHECKS: dict[str, Callable[..., None]] = {
     "Rejections by reason": _reasons,
     "Rejections in the time range": _reasons,
     "Stream frames per second": _stream_outcomes,
+    "Connections closed by the service, by reason": _connections_closed,
 }
 RATE_UNITS = {"reqps", "ops", "fps", "short"}
 
