@@ -92,7 +92,7 @@ def silence(path: Path, seconds: float, noise: str | None = None, level: float =
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if noise is None:
-            _run("sox", "-n", "-r", str(SAMPLE_RATE), "-c", "1", "-b", "16", str(path), "trim", "0", str(seconds))
+            _run("sox", "-D", "-n", "-r", str(SAMPLE_RATE), "-c", "1", "-b", "16", str(path), "trim", "0", str(seconds))
             return path
         cut = work / "cut.wav"
         _noise(cut, Take("", noise=noise, seed=seed), seconds, work)

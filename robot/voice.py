@@ -60,9 +60,11 @@ VOICE_EXTRA = "voice commands need the voice extra: pip install '.[voice]'"
 SAMPLE_RATE = 16000  # what the acoustic model was trained on
 PCM_BYTES = 2  # 16-bit signed samples
 FRAME_S = 0.01  # PocketSphinx's feature frame
-# The lowest tool-words' log-likelihood ratio per frame (nats, grammar against the phone loop) accepted;
-# chosen on the validation recordings of scripts/voice_corpus.py (results/voice/), never on the held-out ones.
-MIN_CONFIDENCE = -1.0
+# The lowest confidence accepted (nats per frame, grammar against the phone loop): the lowest with no wrong
+# motion on the validation recordings of loadtest/voice_corpus.py (results/voice/report.json), never the held-out
+# ones.  Near misses score as high as the commands ("bring me the trench" heard as "... wrench" at 1.344), so it
+# accepts few commands (docs/ROBOT.md "Spoken commands").
+MIN_CONFIDENCE = 1.394
 # The acoustic model's phones (CMU ARPAbet, as in its dictionary): the phone loop's words
 PHONES = (
     *("AA", "AE", "AH", "AO", "AW", "AY", "B", "CH", "D", "DH", "EH", "ER", "EY", "F", "G", "HH", "IH", "IY", "JH"),
@@ -204,7 +206,10 @@ class Recogniser:
 
     @staticmethod
     def _decode(d: Any, raw: bytes) -> list[tuple[str, int, int, float]]:  # noqa: ANN401
-        """The best path: (word, first frame, last frame, acoustic log-likelihood in nats), silences left out."""
+        """The best path: (word, first frame, last frame, acoustic log-likelihood in nats), silences left out.
+        Each utterance starts from the initial noise estimate and cepstral mean: no answer hangs on earlier ones."""
+        d.reinit_feat()
+        d.set_cmn(d.config["cmninit"])
         d.start_utt()
         d.process_raw(raw, full_utt=True)
         d.end_utt()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import cv2
+import numpy as np
 import pytest
 from robot_testlib import CONFIGS, FakeDetector, serve
 
@@ -20,3 +22,12 @@ def fake_service():
     server, port = serve(servicer)
     yield servicer, f"127.0.0.1:{port}"
     server.stop(grace=None)
+
+
+@pytest.fixture
+def frames(tmp_path) -> str:
+    """An image directory of one grey 640x480 frame."""
+    d = tmp_path / "frames"
+    d.mkdir()
+    cv2.imwrite(str(d / "f0.png"), np.full((480, 640, 3), 120, np.uint8))
+    return str(d)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 import pytest
 from robot_testlib import CONFIGS, FakeDetector, serve
@@ -90,14 +89,6 @@ def tool_service():
     server, port = serve(servicer)
     yield servicer, f"127.0.0.1:{port}"
     server.stop(grace=None)
-
-
-@pytest.fixture
-def frames(tmp_path):
-    d = tmp_path / "frames"
-    d.mkdir()
-    cv2.imwrite(str(d / "f0.png"), np.full((480, 640, 3), 120, np.uint8))
-    return str(d)
 
 
 def test_pick_said_tool_moves_to_its_grasp(tool_service, frames, capsys):
