@@ -9,6 +9,7 @@ the tests are quick; the defaults are 10 s.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import importlib.util
 import re
 import socket
@@ -49,35 +50,34 @@ ATTACKERS = ["127.0.0.2", "127.0.0.3", "127.0.0.4", "127.0.0.5"]
 LEGIT_PERIOD_S = 0.05
 
 
-def _start(models_dir: Path, deadline_s: float) -> ServiceProcess:
+@contextlib.contextmanager
+def _running(models_dir: Path, deadline_s: float) -> Iterator[ServiceProcess]:
+    """The service under :data:`FILE_LIMIT` descriptors with receipt deadlines of ``deadline_s``."""
     svc = ServiceProcess(
         models_dir, file_limit=FILE_LIMIT, GRASP_HEADER_TIMEOUT_S=str(deadline_s),
         GRASP_BODY_TIMEOUT_S=str(deadline_s), GRASP_FD_RESERVE=str(FD_RESERVE),
         GRASP_GRPC_MAX_CONNECTIONS=str(GRPC_CONNECTIONS), GRASP_GRPC_MAX_CONNECTION_IDLE_MS=str(GRPC_IDLE_MS),
         GRASP_GRPC_STREAM_WRITE_TIMEOUT_S=str(deadline_s), GRASP_GRPC_MAX_CONCURRENT_RPCS=str(MAX_RPCS))
-    svc.wait_for(f"up to {HTTP_BUDGET} HTTP and {GRPC_CONNECTIONS} gRPC connections")
-    wait_ready(svc.url, lambda: svc.proc.poll() is None)
-    return svc
+    try:
+        svc.wait_for(f"up to {HTTP_BUDGET} HTTP and {GRPC_CONNECTIONS} gRPC connections")
+        wait_ready(svc.url, lambda: svc.proc.poll() is None)
+        yield svc
+    finally:
+        svc.kill()
 
 
 @pytest.fixture(scope="module")
 def limited(models_dir: Path) -> Iterator[ServiceProcess]:
     """Deadlines of :data:`DEADLINE_S`: the tests of the deadlines themselves."""
-    svc = _start(models_dir, DEADLINE_S)
-    try:
+    with _running(models_dir, DEADLINE_S) as svc:
         yield svc
-    finally:
-        svc.kill()
 
 
 @pytest.fixture(scope="module")
 def patient(models_dir: Path) -> Iterator[ServiceProcess]:
     """The default deadlines (10 s): a flood fills the budget however slowly this machine opens the sockets."""
-    svc = _start(models_dir, PATIENT_DEADLINE_S)
-    try:
+    with _running(models_dir, PATIENT_DEADLINE_S) as svc:
         yield svc
-    finally:
-        svc.kill()
 
 
 def _port(url: str) -> int:
