@@ -16,7 +16,8 @@ receiving; only when every held connection has sent a whole request does the new
 at most ``peer_cap`` of the budget, by the same rule within that address, except the exempt networks
 (a NAT gateway or an ingress that many clients share).
 
-Closing is counted in ``grasp_connections_closed_total`` and logged once per burst (:class:`BurstLog`).
+Closing is counted in ``grasp_connections_closed_total`` (by :class:`service.metrics.CloseReason`) and logged once
+per burst (:class:`BurstLog`).
 """
 
 from __future__ import annotations
@@ -28,12 +29,12 @@ import json
 import logging
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from enum import Enum, StrEnum
+from enum import Enum
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 from service.errors import ErrorKind, ServiceError
-from service.metrics import Metrics
+from service.metrics import CloseReason, Metrics
 
 PROTOCOL = "http"
 BURST_LOG_INTERVAL_S = 10.0  # at most one summary line per this long while closing goes on
@@ -45,16 +46,6 @@ RETRY_AFTER_S = 1
 HTTP_REASONS = {408: "Request Timeout", 503: "Service Unavailable"}
 
 log = logging.getLogger("service.connections")
-
-
-class CloseReason(StrEnum):
-    """Why the service closed a connection itself; the ``reason`` label of the metric."""
-
-    HEADER_TIMEOUT = "header_timeout"
-    BODY_TIMEOUT = "body_timeout"
-    SHED = "shed"  # still receiving at the budget: closed to make room for a new connection
-    OVER_BUDGET = "over_budget"  # new, at the budget, none to shed: refused with 503
-    PEER_CAP = "peer_cap"  # new, its address at its cap, none of its own to shed: refused with 503
 
 
 class Phase(Enum):

@@ -8,6 +8,8 @@ nothing (Prometheus does not use them), so :class:`Metrics` turns them off.
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info, disable_created_metrics
 
 from service.errors import ErrorKind
@@ -18,8 +20,19 @@ BATCH_BUCKETS = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32)
 STAGES = ("decode", "queue", "inference", "postprocess")
 STREAM_OUTCOMES = ("received", "processed", "dropped")
 REJECTION_REASONS = tuple(k.value for k in ErrorKind if k is not ErrorKind.INTERNAL)
-# Why the service closed a connection itself (service.connections.CloseReason's values).
-CONNECTION_CLOSE_REASONS = ("header_timeout", "body_timeout", "shed", "over_budget", "peer_cap")
+
+
+class CloseReason(StrEnum):
+    """Why the service closed an HTTP connection itself (``service.connections``); the ``reason`` label of
+    ``grasp_connections_closed_total``."""
+
+    HEADER_TIMEOUT = "header_timeout"
+    BODY_TIMEOUT = "body_timeout"
+    SHED = "shed"  # still receiving at the budget: closed to make room for a new connection
+    OVER_BUDGET = "over_budget"  # new, at the budget, none to shed: refused with 503
+    PEER_CAP = "peer_cap"  # new, its address at its cap, none of its own to shed: refused with 503
+
+
 # gRPC closes slow and surplus connections in its core, uncounted; what the service ends itself is a
 # DetectStream whose client stopped reading.
 GRPC_STALLED_READER = "stalled_reader"
@@ -67,6 +80,6 @@ class Metrics:
             self.stream_frames.labels(outcome=outcome)
         for reason in REJECTION_REASONS:
             self.rejections.labels(reason=reason)
-        for reason in CONNECTION_CLOSE_REASONS:
-            self.connections_closed.labels(protocol="http", reason=reason)
+        for reason in CloseReason:
+            self.connections_closed.labels(protocol="http", reason=reason.value)
         self.connections_closed.labels(protocol="grpc", reason=GRPC_STALLED_READER)
