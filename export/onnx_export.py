@@ -9,7 +9,6 @@ it) and the parity check (:func:`parity_check`: onnxruntime against torch within
 from __future__ import annotations
 
 import json
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,9 +22,9 @@ from grasp import manifest
 from grasp.framing import DEFAULT_SCALE
 from grasp.models import load_checkpoint
 from grasp.models.multigrasp import MultiGraspNet, SymmetryAveraged
+from grasp.models.onnx_graph import trace_to_onnx
 from grasp.onnx_contract import INPUT_NAME, METADATA_KEYS, OUTPUT_NAMES, SYMMETRIES_KEY, open_session
 
-OPSET = 17
 PARITY_ATOL = 1e-2  # pixels / score units; float32 kernels differ between torch and onnxruntime
 AVERAGED_SUFFIX = "-avg"  # model_name of a symmetry-averaged export: "multigrasp-avg", served as "multi-avg"
 PARITY_IMAGES = 16  # frames of a --data root that drive the parity check
@@ -158,15 +157,8 @@ def export_onnx(checkpoint: str | Path, out: str | Path, version: str = "1",
     size = int(model.config.input_size)
     if check_images is None and check_data is not None:
         check_images = target.frames(check_data, PARITY_IMAGES)
-    dummy = torch.zeros(1, 3, size, size)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with warnings.catch_warnings():
-        # the legacy exporter warns about itself and about instance norm, which uses the
-        # input's statistics in eval mode too (the behaviour we want)
-        warnings.simplefilter("ignore")
-        torch.onnx.export(PredictContract(model), (dummy,), str(out), input_names=[INPUT_NAME],
-                          output_names=list(target.outputs), opset_version=OPSET, dynamo=False,
-                          dynamic_axes={n: {0: "batch"} for n in (INPUT_NAME, *target.outputs)})
+    trace_to_onnx(PredictContract(model), size, out, tuple(target.outputs))
     proto = onnx.load(str(out))
     meta = target.metadata(ckpt, model, version, checkpoint)
     onnx.helper.set_model_props(proto, meta)

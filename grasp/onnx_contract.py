@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 INPUT_NAME = "image"
+OPSET = 17  # the ONNX opset of every graph the project writes (exports, the stand-in models, a teacher)
 OUTPUT_NAMES = ("rects", "scores")
 REQUIRED_METADATA = ("model_name", "input_size", "object_scale")
 # JSON list of the input symmetries (grasp.models.symmetry) that the graph averages over, [""]: none; written for

@@ -48,6 +48,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="multigrasp: the same anchor in patches this close to a positive gets no class loss")
     p.add_argument("--multi-loss", type=json.loads, default=d.multi_loss, dest="multi_loss",
                    help='multigrasp loss overrides as JSON, e.g. \'{"w_iou": 0, "score_target": "iou"}\'')
+    p.add_argument("--teacher", type=json.loads, default=d.teacher,
+                   help='multigrasp: distil a symmetry-averaged net, as JSON: \'{"checkpoint": "models/checkpoints/'
+                        'multigrasp-v8.pt", "symmetries": "all", "w_score": 1, "w_offsets": 1}\' '
+                        '(grasp.training.distill.TeacherConfig)')
     p.add_argument("--loss", choices=["iou", "mse"], default=d.loss, help="single-grasp regression loss")
     p.add_argument("--hypotheses", type=int, default=None,
                    help="single-grasp: K rectangles with confidences, winner-takes-all loss, the most confident "

@@ -25,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp.onnx_contract import OPSET
+
 INPUT_SIZE = 224
 OBJECT_SCALE = 224.0 / 320.0
 MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
-OPSET = 17
 IR_VERSION = 9  # what onnxruntime >= 1.18 reads
 STRIDE = 16  # four stride-2 convolutions
 N_ANCHORS = 3

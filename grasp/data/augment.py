@@ -1,7 +1,8 @@
 """Image + rectangle augmentation (paper §3.1), applied consistently to both (numpy + OpenCV).
 
 Random rotation, scale and translation (one affine warp, the uncovered border
-filled with a random background colour), illumination (per-channel gain and
+filled with a random background colour), optionally a left-right mirror (with
+rotation, every one of the square's eight symmetries), illumination (per-channel gain and
 offset) and Gaussian noise.  ``cv2.getRotationMatrix2D``'s positive angle turns
 the image counter-clockwise as seen, the same sense as ``theta``, so a
 rectangle's angle grows by the rotation angle.
@@ -28,10 +29,11 @@ class AugmentConfig:
     offset_range: float = 20.0
     noise_std_max: float = 8.0
     background: bool = True
+    mirror: float = 0.0  # probability of a left-right mirror (x -> W - 1 - x, theta -> -theta)
 
     @classmethod
     def off(cls) -> AugmentConfig:
-        return cls(0.0, (1.0, 1.0), 0.0, (1.0, 1.0), 0.0, 0.0, False)
+        return cls(0.0, (1.0, 1.0), 0.0, (1.0, 1.0), 0.0, 0.0, False, 0.0)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -62,4 +64,8 @@ def augment(image: np.ndarray, rects: list[np.ndarray], rng: np.random.Generator
     if cfg.noise_std_max > 0:
         out += rng.normal(0, rng.uniform(0, cfg.noise_std_max), out.shape).astype(np.float32)
     out = np.clip(out, 0, 255).astype(np.uint8)
-    return out, [affine_rects(r, m, scale, np.deg2rad(angle)) for r in rects]
+    moved = [affine_rects(r, m, scale, np.deg2rad(angle)) for r in rects]
+    if cfg.mirror and rng.uniform() < cfg.mirror:
+        out = np.ascontiguousarray(out[:, ::-1])
+        moved = [np.column_stack([w - 1 - r[:, 0], r[:, 1:4], wrap_angle(-r[:, 4])]) for r in moved]
+    return out, moved

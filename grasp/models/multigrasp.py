@@ -247,14 +247,15 @@ class SymmetryAveraged(nn.Module):
             offsets = torch.stack([tx, ty, tw, th, -tt], 2)
         return logits, offsets
 
-    def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Images (N, 3, S, S) -> rects (N, K, 5), scores (N, K), as :meth:`MultiGraspNet.predict`.
-
-        The transformed images run as one batch (N * len(symmetries)).
-        """
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images (N, 3, S, S) -> the averaged raw heads, as :meth:`MultiGraspNet.forward`: score logits
+        (N, NA, H, W) and offsets (N, NA, 5, H, W).  The transformed images run as one batch (N * views)."""
         n_views = len(self.symmetries)
         logits, offsets = self.model(torch.cat([transform(x, w) for w in self.symmetries]))
         views = [self._undo(lg, off, w) for lg, off, w in
                  zip(logits.chunk(n_views), offsets.chunk(n_views), self.symmetries, strict=True)]
-        return self.model.contract(torch.stack([lg for lg, _ in views]).mean(0),
-                                   torch.stack([off for _, off in views]).mean(0))
+        return torch.stack([lg for lg, _ in views]).mean(0), torch.stack([off for _, off in views]).mean(0)
+
+    def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images (N, 3, S, S) -> rects (N, K, 5), scores (N, K), as :meth:`MultiGraspNet.predict`."""
+        return self.model.contract(*self(x))

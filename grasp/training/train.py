@@ -22,6 +22,7 @@ from grasp.models.anchors import angle_anchors, kmeans_anchors
 from grasp.models.efficientnet_lite import lite0_weights_path
 from grasp.training import loop
 from grasp.training.dataset import CachedSamples, GraspTrainingSet
+from grasp.training.distill import Teacher, TeacherConfig, check_compatible, distill_loss
 from grasp.training.losses import MultiGraspLossConfig, multigrasp_loss
 
 log = logging.getLogger("grasp.train")
@@ -67,6 +68,7 @@ class TrainConfig:
     max_steps: int = 0  # stop after this many steps (smoke tests); 0 = no limit
     max_samples: int = 0  # use only the first N samples of each split (smoke tests); 0 = all
     time_limit_s: float = 0.0  # wall-clock budget: the cosine follows elapsed time when ahead, stops at it; 0 = none
+    teacher: dict = field(default_factory=dict)  # multigrasp: distil an averaged net (distill.TeacherConfig); {}: none
 
     @classmethod
     def defaults(cls, arch: str) -> TrainConfig:
@@ -158,20 +160,33 @@ def grasp_task(cfg: TrainConfig, resumed: nn.Module | None, device: torch.device
     data = GraspTrainingSet(train_set, cfg.arch, AugmentConfig(**cfg.augment), cfg.seed, anchors, stride, size,
                             cfg.ignore_radius)
     loss_cfg = MultiGraspLossConfig(**cfg.multi_loss)
+    teacher = None
+    if cfg.teacher:
+        if cfg.arch != "multigrasp":
+            raise ValueError(f"--teacher distils a multi-grasp net, not {cfg.arch}")
+        teacher_cfg = TeacherConfig(**cfg.teacher)
+        teacher = Teacher(teacher_cfg)
+        check_compatible(teacher, model)
 
     def validate(net: nn.Module, on: torch.device) -> dict:
         return evaluate_predictor(TorchPredictor(net, on), val_set.images, val_set.positives)
 
-    return loop.Task(model, data, lambda net, m, batch: _loss(net, m, batch, cfg, loss_cfg), validate,
+    def loss(net: nn.Module, m: nn.Module, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        if cfg.arch != "multigrasp":
+            return _single_loss(net, m, batch, cfg)
+        logits, offsets = net(batch["image"])
+        terms = multigrasp_loss(logits, offsets, batch["labels"], batch["offsets"], m.decode(offsets),
+                                m.decode(batch["offsets"]), loss_cfg)
+        if teacher is not None:
+            soft = distill_loss(logits, offsets, *teacher(batch["image"]), teacher_cfg)
+            terms = {**terms, **soft, "total": terms["total"] + sum(soft.values())}
+        return terms
+
+    return loop.Task(model, data, loss, validate,
                      best_key="top1", curves=("val_top1", "val_top5"), curve_label="rectangle-metric accuracy")
 
 
-def _loss(net, model, batch, cfg: TrainConfig, loss_cfg: MultiGraspLossConfig) -> dict[str, torch.Tensor]:
-    if cfg.arch == "multigrasp":
-        logits, offsets = net(batch["image"])
-        decoded = model.decode(offsets)
-        target_rects = model.decode(batch["offsets"])
-        return multigrasp_loss(logits, offsets, batch["labels"], batch["offsets"], decoded, target_rects, loss_cfg)
+def _single_loss(net, model, batch, cfg: TrainConfig) -> dict[str, torch.Tensor]:
     rects, logits = net(batch["image"])
     mc = model.config
     return hypothesis_loss(rects, logits, batch["gt"], batch["gt_mask"], cfg.loss, float(mc.input_size),

@@ -21,7 +21,8 @@ PER_RUN = {"out", "init", "data"}  # where the run wrote and read: compared by f
 # fields only the other network reads (TrainConfig's "multigrasp:" and "singlegrasp:" fields)
 OTHER_NET = {"singlegrasp": {"anchor_design", "num_anchors", "ignore_radius", "multi_loss"}, "multigrasp": {"loss"}}
 # fields newer than the shipped checkpoints (the shared loop's, with the detector): what those runs did is the default
-NEWER = {"warmup_steps": 0, "time_limit_s": 0.0}
+NEWER = {"warmup_steps": 0, "time_limit_s": 0.0, "teacher": {}}
+NEWER_AUGMENT = {"mirror": 0.0}  # augmentation newer than them: off, as it was
 
 
 def shipped_train_config(source: str) -> dict:
@@ -52,6 +53,7 @@ def test_the_train_stage_is_what_trained_the_shipped_model(tmp_path, recipe, shi
     init = parent_checkpoint(r)
     ours = asdict(config_from_args(build_parser().parse_args(train_argv(ctx, stage.effective(False), init))))
     theirs = {**NEWER, **shipped_train_config(shipped)}
+    theirs["augment"] = {**NEWER_AUGMENT, **theirs["augment"]}
     theirs["data_repeat"] = theirs["data_repeat"] or [1] * len(theirs["data"])  # [] is once each
     ignored = PER_RUN | OTHER_NET[r.model] | (INIT_FIXES if init else set())
     differing = {k: (ours[k], theirs.get(k)) for k in ours

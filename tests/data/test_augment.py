@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -61,10 +63,12 @@ def pixels(image: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return image[ij[ok, 1], ij[ok, 0]].astype(int)
 
 
+@pytest.mark.parametrize("mirror", [0.0, 1.0])
 @pytest.mark.parametrize("seed", range(6))
-def test_rectangle_pixels_follow_the_rectangle(seed):
+def test_rectangle_pixels_follow_the_rectangle(seed, mirror):
     image = painted_image()
-    out, (rect, probes) = augment(image, [RECT, PROBES], np.random.default_rng(seed), GEOMETRY_ONLY)
+    cfg = replace(GEOMETRY_ONLY, mirror=mirror)
+    out, (rect, probes) = augment(image, [RECT, PROBES], np.random.default_rng(seed), cfg)
     assert out.shape == image.shape and out.dtype == np.uint8
     r = rect[0]
     inside = pixels(out, grid_in_rect(r, MARGIN_PX))
@@ -76,7 +80,8 @@ def test_rectangle_pixels_follow_the_rectangle(seed):
     mask = np.abs(out.astype(int) - PAINT).sum(axis=2) < 60
     ys, xs = np.nonzero(mask)
     m = affine_from_probes(probes)
-    scale = np.sqrt(np.linalg.det(m[:, :2]))
+    scale = np.sqrt(abs(np.linalg.det(m[:, :2])))
+    assert np.linalg.det(m[:, :2]) < 0 if mirror else np.linalg.det(m[:, :2]) > 0  # a mirror reverses the turn
     assert np.mean(xs) == pytest.approx(r[0], abs=0.5) and np.mean(ys) == pytest.approx(r[1], abs=0.5)
     assert mask.sum() == pytest.approx(r[2] * r[3], rel=0.06)
     assert r[2] == pytest.approx(RECT[0, 2] * scale) and r[3] == pytest.approx(RECT[0, 3] * scale)

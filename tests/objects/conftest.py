@@ -9,7 +9,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-OPSET = 17
+from grasp.onnx_contract import OPSET
 
 
 def _model(nodes, inputs, outputs, inits, meta: dict[str, str], path: Path) -> Path:
