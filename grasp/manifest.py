@@ -1,12 +1,13 @@
-"""The model store's manifest, ``models/manifest.json``: what each shipped file is, and who uses which.
+"""The model store's manifest, ``models/manifest.json``: what each shipped file is, and which one is the default.
 
 One entry per shipped ONNX file: its ``name`` (``multigrasp-v4``), ``role``, the ``alias`` the API calls it
 by (``multi``), ``file`` (always ``<name>.onnx``, so files are named by version), ``version``, the ``recipe``
 that makes it, the ``source_commit`` that produced it, its training ``checkpoint`` and a few headline
 ``figures`` with the page they come from.  ``checkpoints`` lists the kept checkpoints that no shipped file
-is exported from but a recipe starts from (``multigrasp-v3``, v4's parent).  ``defaults`` says which alias
-each consumer (:data:`CONSUMERS`) asks for when it is given none: the service, the robot client and the
-simulation's service planner read their defaults from here, and nowhere else states them.
+is exported from but a recipe starts from (``multigrasp-v3``, v4's parent).  ``default`` is the one alias
+asked for when none is given: the service, the robot client and the simulation's service planner all read it
+from here (:func:`default_alias`), and nowhere else states it.  Format 2; format 1 had a ``defaults`` alias per
+consumer and is refused.
 
 Pure Python and json, so the service (no torch), the robot (neither torch nor onnxruntime) and the
 simulation all read it.  Whether a file's ONNX metadata agrees with its entry is checked by the
@@ -26,16 +27,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CONSUMERS", "MANIFEST_NAME", "SHIPPED_MODELS_DIR", "Checkpoint", "Entry", "Manifest",
+__all__ = ["MANIFEST_NAME", "SHIPPED_MODELS_DIR", "Checkpoint", "Entry", "Manifest",
            "ManifestError", "ShipRefused", "default_alias", "has_manifest", "load", "refuse_store_write", "ship"]
 
 MANIFEST_NAME = "manifest.json"
 # The shipped store: the repository's models/ folder, found from this package, not the CWD.
 SHIPPED_MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 MODEL_SUFFIX = ".onnx"
-FORMAT = 1  # the manifest's "format"; a reader refuses others
+FORMAT = 2  # the manifest's "format"; a reader refuses others
 FILE_MODE = 0o644  # shipped files are readable by all (mkstemp makes them owner-only)
-CONSUMERS = ("service", "robot", "sim")  # who has a default in "defaults"
 
 
 class ManifestError(ValueError):
@@ -92,7 +92,7 @@ class Manifest:
 
     models_dir: Path
     entries: tuple[Entry, ...]
-    defaults: Mapping[str, str]
+    default: str  # the alias the service, the robot and the simulation ask for when given none
     checkpoints: tuple[Checkpoint, ...] = ()
 
     def __post_init__(self) -> None:
@@ -101,14 +101,11 @@ class Manifest:
         for key in ("name", "alias", "file"):
             seen = [getattr(e, key) for e in self.entries]
             problems += [f"duplicate {key} {v!r}" for v in sorted({v for v in seen if seen.count(v) > 1})]
-        aliases = {e.alias for e in self.entries}
-        for consumer, alias in self.defaults.items():
-            if consumer not in CONSUMERS:
-                problems.append(f"defaults: unknown consumer {consumer!r} (known: {', '.join(CONSUMERS)})")
-            elif alias not in aliases:
-                problems.append(f"defaults: {consumer} uses {alias!r}, which no entry is "
-                                f"(aliases: {', '.join(sorted(aliases))})")
-        problems += [f"defaults: no default for {c}" for c in CONSUMERS if c not in self.defaults]
+        aliases = ", ".join(sorted(e.alias for e in self.entries))
+        if not self.default:
+            problems.append(f"no default: name the alias asked for when none is given (aliases: {aliases})")
+        elif not isinstance(self.default, str) or self.default not in {e.alias for e in self.entries}:
+            problems.append(f"default {self.default!r} is not an entry's alias (aliases: {aliases})")
         if problems:
             raise ManifestError(f"{self.models_dir / MANIFEST_NAME}: " + "; ".join(problems))
 
@@ -124,12 +121,6 @@ class Manifest:
         """The file of ``entry`` (an entry, or an alias or name)."""
         return self.models_dir / (entry if isinstance(entry, Entry) else self.entry(entry)).file
 
-    def default(self, consumer: str) -> str:
-        """The alias ``consumer`` (one of :data:`CONSUMERS`) uses when it is given none."""
-        if consumer not in CONSUMERS:
-            raise KeyError(f"unknown consumer {consumer!r} (known: {', '.join(CONSUMERS)})")
-        return self.defaults[consumer]
-
     def missing_files(self) -> list[str]:
         """Files the manifest names (models and checkpoints) that are not in its folder."""
         named = [e.file for e in self.entries] + [e.checkpoint for e in self.entries if e.checkpoint]
@@ -137,7 +128,7 @@ class Manifest:
         return [f for f in named if not (self.models_dir / f).is_file()]
 
     def to_json(self) -> dict[str, Any]:
-        return {"format": FORMAT, "defaults": dict(self.defaults),
+        return {"format": FORMAT, "default": self.default,
                 "models": [{**asdict(e), "figures": dict(e.figures)} for e in self.entries],
                 "checkpoints": [asdict(c) for c in self.checkpoints]}
 
@@ -159,14 +150,19 @@ def _parse(models_dir: Path, text: str) -> Manifest:
         data = json.loads(text)
     except json.JSONDecodeError as e:
         raise ManifestError(f"{where} is not JSON: {e}") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
+    if not isinstance(data, dict):
+        raise ManifestError(f"{where}: not a JSON object")
+    if data.get("format") == 1 or "defaults" in data:
+        raise ManifestError(f"{where}: format 1 (a \"defaults\" alias per consumer) is no longer read; format "
+                            f"{FORMAT} has one \"default\" alias for the service, the robot and the simulation")
+    if data.get("format") != FORMAT:
         raise ManifestError(f"{where}: format is not {FORMAT}")
-    return Manifest(models_dir, _records(data, "models", Entry, where), dict(data.get("defaults", {})),
+    return Manifest(models_dir, _records(data, "models", Entry, where), data.get("default", ""),
                     _records(data, "checkpoints", Checkpoint, where))
 
 
 def load(models_dir: Path = SHIPPED_MODELS_DIR) -> Manifest:
-    """Read and validate ``models_dir/manifest.json``: every named file present, aliases unique, defaults known.
+    """Read and validate ``models_dir/manifest.json``: every named file present, aliases unique, the default one.
 
     Raises FileNotFoundError when there is no manifest, :class:`ManifestError` for any other problem.
     """
@@ -181,10 +177,10 @@ def load(models_dir: Path = SHIPPED_MODELS_DIR) -> Manifest:
     return manifest
 
 
-def default_alias(consumer: str, models_dir: Path | None = None) -> str:
-    """The model ``consumer`` asks for when given none: from ``models_dir``'s manifest, else the shipped store's."""
+def default_alias(models_dir: Path | None = None) -> str:
+    """The model asked for when none is given: ``models_dir``'s manifest's default, else the shipped store's."""
     folder = models_dir if models_dir is not None and has_manifest(models_dir) else SHIPPED_MODELS_DIR
-    return load(folder).default(consumer)
+    return load(folder).default
 
 
 def refuse_store_write(path: Path) -> None:
@@ -236,7 +232,7 @@ def _as_entry(entry: Entry | Mapping[str, Any]) -> Entry:
 
 
 def ship(models_dir: Path, entry: Entry | Mapping[str, Any], source_file: Path, *,
-         checkpoint_file: Path | None = None, defaults: Mapping[str, str] | None = None,
+         checkpoint_file: Path | None = None, default: str | None = None,
          force: bool = False) -> Path:
     """Put ``source_file`` into ``models_dir`` as ``entry.file`` and list it in the manifest; the store's only writer.
 
@@ -246,8 +242,8 @@ def ship(models_dir: Path, entry: Entry | Mapping[str, Any], source_file: Path, 
       ``entry.file`` must be ``<entry.name>.onnx`` and ``entry.name`` end in ``-v<entry.version>``; the
       entry is validated with the rest of the manifest before anything is written.
     * ``checkpoint_file``, when given, is copied to ``entry.checkpoint`` (which must then be set,
-      e.g. ``checkpoints/multigrasp-v9.pt``).  ``defaults`` updates consumers' defaults (e.g.
-      ``{"robot": "multi-avg"}``); a folder without a manifest needs all of them.
+      e.g. ``checkpoints/multigrasp-v9.pt``).  ``default``, when given, becomes the store's default alias
+      (e.g. ``entry.alias``); a folder without a manifest needs it.
     * Refuses with :class:`ShipRefused`, writing nothing, when the file or checkpoint already exists, or an
       entry has the same name, alias or file, unless ``force``.  With ``force`` the entry replaces those
       entries; a replaced entry's ONNX file is deleted (it stays in git), its checkpoint is kept and listed
@@ -277,8 +273,7 @@ def ship(models_dir: Path, entry: Entry | Mapping[str, Any], source_file: Path, 
     checkpoints = [c for c in (old.checkpoints if old else ()) if c.file != entry.checkpoint]
     checkpoints += [Checkpoint(e.name, e.checkpoint, e.version, e.source_commit, f"replaced by {entry.name}")
                     for e in gone if e.checkpoint and e.checkpoint != entry.checkpoint]
-    merged_defaults = {**(old.defaults if old else {}), **(defaults or {})}
-    new = Manifest(models_dir, (*kept, entry), merged_defaults, tuple(checkpoints))
+    new = Manifest(models_dir, (*kept, entry), default or (old.default if old else ""), tuple(checkpoints))
     for src, rel in targets:
         dest = models_dir / rel
         dest.parent.mkdir(parents=True, exist_ok=True)

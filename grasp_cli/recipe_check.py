@@ -19,7 +19,7 @@ GRASP_STAGES: dict[str, tuple[tuple[str, ...] | None, set[str]]] = {
     "export": (None, {"file", "symmetries"}),
     "choose": (("sim", "evaluate"), {"seeds", "against"}),
     "evaluate": (("sim", "evaluate"), {"seeds", "cornell"}),
-    "ship": (None, {"role", "alias", "figures", "defaults", "checkpoint"}),
+    "ship": (None, {"role", "alias", "figures", "default", "checkpoint"}),
 }
 # the detector's recipe starts from a trained checkpoint (docs/HISTORY.md: how v4 and v5 were trained)
 DETECTOR_STAGES: dict[str, tuple[tuple[str, ...] | None, set[str]]] = {
@@ -67,6 +67,9 @@ def check_settings(recipe: Recipe) -> None:
         for label, settings in (("", stage.settings), (".smoke", stage.smoke)):
             where = f"{recipe.path}: stages.{stage.kind}{label}"
             _check(where, settings, command, own)
+            if stage.kind == "ship" and not isinstance(settings.get("default", False), bool):
+                raise RecipeError(f"{where}.default: true (this model becomes the store's default) or false, "
+                                  f"not {settings['default']!r}")
             for key, value in settings.items():
                 if (stage.kind, key) in NESTED and isinstance(value, dict):
                     _check(f"{where}.{key}", value, *NESTED[(stage.kind, key)])

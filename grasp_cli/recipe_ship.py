@@ -47,8 +47,8 @@ def run_figures(ctx: Context) -> dict[str, str]:
 
 def ship_model(ctx: Context, s: dict[str, Any]) -> dict:
     """Ship ``ctx.onnx()`` as ``s["role"]`` / ``s["alias"]`` with the evaluate stage's figures (``figures``: more, or
-    others; ``checkpoint: false``: no checkpoint kept; ``defaults``: consumers' new defaults); returns where it
-    went."""
+    others; ``checkpoint: false``: no checkpoint kept; ``default: true``: it becomes the store's default); returns where
+    it went."""
     from grasp import manifest
     from service.engine import read_model_info
 
@@ -69,7 +69,7 @@ def ship_model(ctx: Context, s: dict[str, Any]) -> dict:
              "figures": run_figures(ctx) | dict(s.get("figures") or {})}
     try:
         shipped = manifest.ship(ctx.models_dir, entry, onnx, checkpoint_file=Path(checkpoint) if checkpoint else None,
-                                defaults=s.get("defaults"), force=ctx.force)
+                                default=s["alias"] if s.get("default") else None, force=ctx.force)
     except manifest.ShipRefused as e:
         raise RecipeError(f"{e}; rerun with --force to replace it") from None
     return {"shipped": str(shipped), "manifest": str(ctx.models_dir / manifest.MANIFEST_NAME), "figures": []}

@@ -84,8 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--config", required=True, help="calibration YAML (robot/configs/*.yaml)")
         p.add_argument("--service", help="grasp service gRPC address host:port")
-        p.add_argument("--model", help="multi-avg (default: the multi-grasp net averaged over the input's "
-                                        "symmetries), multi (8x cheaper) or single")
+        p.add_argument("--model", help="multi, multi-avg (the multi-grasp net averaged over the input's symmetries, "
+                                        "8x dearer) or single (default: the default of models/manifest.json)")
         p.add_argument("--backend", choices=["dry-run", "rosbridge", "rospy"], help="robot backend")
         p.add_argument("--rosbridge", help="rosbridge host:port")
         p.add_argument("--ros-master-uri")

@@ -26,8 +26,8 @@ class RobotSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ROBOT_", extra="ignore")
 
     service: str = "localhost:50051"
-    # "": the shipped manifest's robot default (grasp.manifest; multi-avg, the multi-grasp net averaged over the
-    # input's symmetries; "multi": 8x cheaper); resolved when the settings are built. Without a manifest (a client
+    # "": the shipped manifest's one default (grasp.manifest.default_alias; "multi-avg": the multi-grasp net averaged
+    # over the input's symmetries, 8x dearer); resolved when the settings are built. Without a manifest (a client
     # installed from a wheel) it stays "": the frames name no model and the service answers with its default.
     model: str = ""
     top_k: int = 10
@@ -63,7 +63,7 @@ class RobotSettings(BaseSettings):
     def _manifest_default_model(self) -> RobotSettings:
         if not self.model:
             try:
-                self.model = manifest.default_alias("robot")
+                self.model = manifest.default_alias()
             except FileNotFoundError:  # an installed client has no model store: the service's own default
                 self.model = ""
         return self

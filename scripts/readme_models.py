@@ -34,10 +34,9 @@ HEADER = ("| name | alias (API `model=`) | role | version | headline figures | r
           "| --- | --- | --- | --- | --- | --- |")
 
 
-def row(entry: manifest.Entry, defaults: dict[str, str]) -> str:
-    """One model's row: its alias with the consumers that ask for it by default, and its figures in order."""
-    users = [consumer for consumer, alias in defaults.items() if alias == entry.alias]
-    alias = f"`{entry.alias}`" + (f" (default: {', '.join(users)})" if users else "")
+def row(entry: manifest.Entry, default: str) -> str:
+    """One model's row: its alias (marked when it is the store's default) and its figures in order."""
+    alias = f"`{entry.alias}`" + (" (the default)" if entry.alias == default else "")
     figures = "; ".join(f"{LABELS.get(k, k.replace('_', ' '))} {v}" for k, v in entry.figures.items()
                         if k not in NOT_SHOWN)
     if entry.figures.get("doc"):
@@ -47,7 +46,7 @@ def row(entry: manifest.Entry, defaults: dict[str, str]) -> str:
 
 def table(store: manifest.Manifest) -> str:
     """The markdown table of every shipped model, in the manifest's order."""
-    return "\n".join([HEADER] + [row(e, dict(store.defaults)) for e in store.entries])
+    return "\n".join([HEADER] + [row(e, store.default) for e in store.entries])
 
 
 def replaced(readme: str, new_table: str) -> str:

@@ -81,7 +81,7 @@ class Settings(BaseSettings):
     def _manifest_default_model(self) -> Settings:
         if self.default_model is None:
             try:
-                self.default_model = manifest.default_alias("service", self.models_dir)
+                self.default_model = manifest.default_alias(self.models_dir)
             except FileNotFoundError as e:
                 raise ValueError(f"default_model is not set (GRASP_DEFAULT_MODEL) and {e}") from None
         return self

@@ -190,7 +190,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--model", type=Path, help="ONNX model following the contract")
     src.add_argument("--service", help="URL of a running grasp service, e.g. http://127.0.0.1:8000")
     e.add_argument("--service-model", default=None,
-                   help="the service's model query value (default: the manifest's sim default, multi)")
+                   help="the service's model query value (default: the default of models/manifest.json)")
     e.add_argument("--name", default=None, help="planner name in the results (default: the model's name)")
     e.add_argument(
         "--baselines",

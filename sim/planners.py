@@ -75,8 +75,8 @@ class ServiceModel:
     """The running grasp service: ``POST {url}/grasps?model=..&top_k=..&scale=..`` with the PNG as the body.
 
     ``scale`` (network px per uploaded px) is passed explicitly so the service
-    maps the sim frame as :class:`OnnxModel` does.  ``model`` None: the model the
-    shipped manifest names for the simulation (``grasp.manifest``, ``defaults.sim``).
+    maps the sim frame as :class:`OnnxModel` does.  ``model`` None: the shipped
+    manifest's default (``grasp.manifest.default_alias``).
     """
 
     def __init__(
@@ -88,7 +88,7 @@ class ServiceModel:
         timeout: float = HTTP_TIMEOUT_S,
     ) -> None:
         self.url = url.rstrip("/")
-        self.model = model or manifest.default_alias("sim")
+        self.model = model or manifest.default_alias()
         self.top_k, self.timeout = top_k, timeout
         self.scale = frame_scale(object_scale)
 

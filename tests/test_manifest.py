@@ -1,4 +1,4 @@
-"""The model store's manifest: loading, validation, consumers' defaults, ship, and the shipped store itself."""
+"""The model store's manifest: loading, validation, its one default, ship, and the shipped store itself."""
 
 from __future__ import annotations
 
@@ -12,8 +12,6 @@ import pytest
 from grasp import manifest
 from grasp.manifest import Entry, ManifestError, ShipRefused
 
-DEFAULTS = {"service": "multi", "robot": "multi-avg", "sim": "multi"}
-
 
 def _entry(name: str = "multigrasp-v4", alias: str = "multi", **kw) -> Entry:
     version = name.rsplit("-v", 1)[1]
@@ -21,12 +19,12 @@ def _entry(name: str = "multigrasp-v4", alias: str = "multi", **kw) -> Entry:
     return Entry(name=name, alias=alias, file=f"{name}.onnx", version=version, **fields)
 
 
-def _store(folder: Path, entries: list[Entry], defaults: dict | None = None, **extra) -> Path:
+def _store(folder: Path, entries: list[Entry], default: str = "multi", **extra) -> Path:
     """A models folder with a file for each entry and a manifest of them."""
     folder.mkdir(parents=True, exist_ok=True)
     for e in entries:
         (folder / e.file).write_bytes(e.name.encode())
-    data = manifest.Manifest(folder, tuple(entries), defaults or DEFAULTS).to_json() | extra
+    data = manifest.Manifest(folder, tuple(entries), default).to_json() | extra
     (folder / manifest.MANIFEST_NAME).write_text(json.dumps(data))
     return folder
 
@@ -34,15 +32,14 @@ def _store(folder: Path, entries: list[Entry], defaults: dict | None = None, **e
 TWO = [_entry(), _entry("multigrasp-v8", "multi-avg")]
 
 
-def test_load_reads_entries_paths_and_defaults(tmp_path):
+def test_load_reads_entries_paths_and_the_default(tmp_path):
     store = manifest.load(_store(tmp_path, TWO))
     assert [e.name for e in store.entries] == ["multigrasp-v4", "multigrasp-v8"]
     assert store.path("multi-avg") == tmp_path / "multigrasp-v8.onnx" == store.path(store.entry("multigrasp-v8"))
-    assert [store.default(c) for c in manifest.CONSUMERS] == ["multi", "multi-avg", "multi"]
+    assert store.default == "multi"
+    assert manifest.load(_store(tmp_path, TWO, "multi-avg")).default == "multi-avg"
     with pytest.raises(KeyError, match="multi, multi-avg"):
         store.entry("single")
-    with pytest.raises(KeyError, match="unknown consumer 'gui'"):
-        store.default("gui")
 
 
 def test_a_missing_file_is_refused(tmp_path):
@@ -58,37 +55,54 @@ def test_no_manifest_is_file_not_found(tmp_path):
         manifest.load(tmp_path)
 
 
-@pytest.mark.parametrize("entries, defaults, message", [
-    ([_entry(), _entry("multigrasp-v8", "multi")], {**DEFAULTS, "robot": "multi"}, "duplicate alias 'multi'"),
-    (TWO, {**DEFAULTS, "robot": "multi-fast"}, "robot uses 'multi-fast', which no entry is"),
-    (TWO, {"service": "multi", "sim": "multi"}, "no default for robot"),
-    (TWO, {**DEFAULTS, "gui": "multi"}, "unknown consumer 'gui'"),
-    ([replace(_entry(), file="multigrasp.onnx")], {c: "multi" for c in DEFAULTS}, "not named by version"),
-    ([replace(_entry(), version="5")], {c: "multi" for c in DEFAULTS}, "does not end in its version '-v5'"),
+@pytest.mark.parametrize("entries, default, message", [
+    ([_entry(), _entry("multigrasp-v8", "multi")], "multi", "duplicate alias 'multi'"),
+    (TWO, "multi-fast", r"default 'multi-fast' is not an entry's alias \(aliases: multi, multi-avg\)"),
+    (TWO, "", "no default: name the alias asked for when none is given"),
+    (TWO, {"service": "multi"}, r"default \{'service': 'multi'\} is not an entry's alias"),
+    ([replace(_entry(), file="multigrasp.onnx")], "multi", "not named by version"),
+    ([replace(_entry(), version="5")], "multi", "does not end in its version '-v5'"),
 ])
-def test_validation_errors_name_the_problem(tmp_path, entries, defaults, message):
+def test_validation_errors_name_the_problem(tmp_path, entries, default, message):
     with pytest.raises(ManifestError, match=message):
-        manifest.Manifest(tmp_path, tuple(entries), defaults)
+        manifest.Manifest(tmp_path, tuple(entries), default)
 
 
 def test_a_bad_file_is_a_manifest_error(tmp_path):
     (tmp_path / manifest.MANIFEST_NAME).write_text("{not json")
     with pytest.raises(ManifestError, match="is not JSON"):
         manifest.load(tmp_path)
-    _store(tmp_path, TWO, format=2)
-    with pytest.raises(ManifestError, match="format is not 1"):
+    _store(tmp_path, TWO, format=3)
+    with pytest.raises(ManifestError, match="format is not 2"):
         manifest.load(tmp_path)
-    data = json.loads((tmp_path / manifest.MANIFEST_NAME).read_text()) | {"format": 1}
+    data = json.loads((tmp_path / manifest.MANIFEST_NAME).read_text()) | {"format": 2}
+    del data["default"]
+    (tmp_path / manifest.MANIFEST_NAME).write_text(json.dumps(data))
+    with pytest.raises(ManifestError, match="no default"):
+        manifest.load(tmp_path)
+    data["default"] = "multi"
     data["models"][0]["colour"] = "red"
     (tmp_path / manifest.MANIFEST_NAME).write_text(json.dumps(data))
     with pytest.raises(ManifestError, match="colour"):
         manifest.load(tmp_path)
 
 
+def test_a_format_1_manifest_is_refused_saying_what_changed(tmp_path):
+    """Format 1 named a default per consumer; format 2 has one, and the old file is not guessed at."""
+    _store(tmp_path, TWO)
+    data = json.loads((tmp_path / manifest.MANIFEST_NAME).read_text())
+    del data["default"]
+    old = data | {"format": 1, "defaults": {"service": "multi", "robot": "multi-avg", "sim": "multi"}}
+    (tmp_path / manifest.MANIFEST_NAME).write_text(json.dumps(old))
+    with pytest.raises(ManifestError, match=r'format 1 \(a "defaults" alias per consumer\) is no longer read; '
+                                            r'format 2 has one "default" alias'):
+        manifest.load(tmp_path)
+
+
 def test_default_alias_reads_the_folders_manifest_else_the_shipped_one(tmp_path):
-    _store(tmp_path / "store", TWO, {**DEFAULTS, "service": "multi-avg"})
-    assert manifest.default_alias("service", tmp_path / "store") == "multi-avg"
-    assert manifest.default_alias("service", tmp_path) == manifest.load().default("service")  # no manifest there
+    _store(tmp_path / "store", TWO, "multi-avg")
+    assert manifest.default_alias(tmp_path / "store") == "multi-avg"
+    assert manifest.default_alias(tmp_path) == manifest.default_alias() == manifest.load().default  # none there
 
 
 def test_ship_copies_lists_and_refuses_to_replace(tmp_path):
@@ -100,7 +114,7 @@ def test_ship_copies_lists_and_refuses_to_replace(tmp_path):
     shipped = manifest.ship(store, single, src)
     assert shipped == store / "singlegrasp-v3.onnx" and shipped.read_bytes() == b"v3 single"
     assert oct(shipped.stat().st_mode & 0o777) == oct(manifest.FILE_MODE)
-    assert manifest.load(store).entry("single") == single
+    assert manifest.load(store).entry("single") == single and manifest.load(store).default == "multi"  # kept
     with pytest.raises(ShipRefused, match="singlegrasp-v3.onnx is already shipped"):
         manifest.ship(store, single, src)
     src.write_bytes(b"v4 single")
@@ -127,16 +141,28 @@ def test_ship_with_force_replaces_the_alias_and_keeps_the_old_checkpoint(tmp_pat
     assert sorted(p.name for p in store.glob("*.onnx")) == ["multigrasp-v4.onnx", "multigrasp-v9.onnx"]
 
 
+def test_ship_with_a_default_makes_that_alias_the_stores_default(tmp_path):
+    store = _store(tmp_path / "models", TWO)
+    src = tmp_path / "best.onnx"
+    src.write_bytes(b"v3 single")
+    with pytest.raises(ManifestError, match="default 'multi-fast' is not an entry's alias"):
+        manifest.ship(store, _entry("singlegrasp-v3", "single"), src, default="multi-fast")
+    assert not (store / "singlegrasp-v3.onnx").exists()  # refused: nothing written
+    manifest.ship(store, _entry("singlegrasp-v3", "single"), src, default="single")
+    assert manifest.load(store).default == "single" == manifest.default_alias(store)
+
+
 def test_ship_takes_a_mapping_and_starts_a_store(tmp_path):
     src = tmp_path / "m.onnx"
     src.write_bytes(b"m")
     fields = {"name": "multigrasp-v4", "role": "grasp", "alias": "multi", "version": "4",
               "recipe": "recipes/multigrasp.yaml", "source_commit": "abc123"}
-    with pytest.raises(ManifestError, match="no default for service"):  # a new store needs every default
+    with pytest.raises(ManifestError, match="no default"):  # a new store needs its default
         manifest.ship(tmp_path / "new", fields, src)
     assert not (tmp_path / "new" / "multigrasp-v4.onnx").exists()
-    manifest.ship(tmp_path / "new", fields, src, defaults={c: "multi" for c in manifest.CONSUMERS})
-    assert manifest.load(tmp_path / "new").entry("multi").file == "multigrasp-v4.onnx"
+    manifest.ship(tmp_path / "new", fields, src, default="multi")
+    new = manifest.load(tmp_path / "new")
+    assert new.entry("multi").file == "multigrasp-v4.onnx" and new.default == "multi"
     with pytest.raises(ManifestError, match="not a manifest entry"):
         manifest.ship(tmp_path / "new", {**fields, "colour": "red"}, src)
 
@@ -169,10 +195,11 @@ def test_writes_into_a_store_are_refused_outside_ship(tmp_path):
     manifest.refuse_store_write(tmp_path / "runs" / "x.onnx")  # anywhere else is fine
 
 
-def test_the_shipped_defaults_are_todays():
-    """The acceptance of the store: users get the models they got before it."""
+def test_the_shipped_default_is_the_one_pass_multi_grasp_net():
+    """One default for the service, the robot and the simulation: multi-grasp v4; multi-avg is asked for by name."""
     store = manifest.load()
-    assert dict(store.defaults) == {"service": "multi", "robot": "multi-avg", "sim": "multi"}
+    assert store.default == "multi" and store.entry(store.default).name == "multigrasp-v4"
+    assert json.loads((store.models_dir / manifest.MANIFEST_NAME).read_text())["format"] == 2
     assert {e.alias: e.name for e in store.entries} == {
         "multi": "multigrasp-v4", "multi-avg": "multigrasp-v8", "single": "singlegrasp-v3", "objdet": "objdet-v6"}
 

@@ -113,10 +113,10 @@ def test_from_needs_the_earlier_stages_finished(tmp_path):
 def test_the_ship_stage_lists_the_model_and_refuses_to_replace_it_unless_forced(tmp_path):
     from grasp import manifest
 
-    def every_default(raw):
-        raw["stages"]["ship"]["defaults"] = {"service": "multi", "robot": "multi", "sim": "multi"}
+    def the_default(raw):
+        raw["stages"]["ship"]["default"] = True  # a new store needs its default: this model
 
-    recipe, run, store = copy_recipe(tmp_path, every_default), tmp_path / "run", tmp_path / "store"
+    recipe, run, store = copy_recipe(tmp_path, the_default), tmp_path / "run", tmp_path / "store"
     refused = grasp("recipe", "run", str(recipe), "--smoke", "--ship", cwd=tmp_path)
     assert refused.returncode == 2 and "never ships into models/" in refused.stderr
     first = grasp("recipe", "run", str(recipe), "--smoke", "--ship", "--models-dir", str(store), "--out", str(run),
@@ -124,6 +124,7 @@ def test_the_ship_stage_lists_the_model_and_refuses_to_replace_it_unless_forced(
     assert first.returncode == 0, first.stderr[-3000:]
     entry = manifest.load(store).entry("multi")
     assert (entry.name, entry.file, entry.version) == ("multigrasp-v4", "multigrasp-v4.onnx", "4")
+    assert manifest.load(store).default == "multi"  # the ship stage's default: true
     assert entry.recipe == "recipes/multigrasp.yaml" and (store / entry.checkpoint).is_file()
     assert (store / entry.file).read_bytes() == (run / "export" / "multigrasp.onnx").read_bytes()
     top1 = json.loads((run / "evaluate" / "cornell.json").read_text())["summary"]["top1"]

@@ -23,8 +23,9 @@ def test_flags_of_the_stage_command_and_the_stage_own_keys_pass(tmp_path):
                                                  "smoke": {"max-steps": 2}},
                                 calibrate={"opening": 1.3, "trials": {"objects": "validation", "ranks": 3}},
                                 evaluate={"seeds": [1], "single": 2, "cornell": {"val-fraction": 0.1}},
-                                generate={"model_grasps": 2, "proposer": {"checkpoint": "x.pt"}}))
-    assert loaded.stage_names() == ["train", "calibrate", "evaluate", "generate"]
+                                generate={"model_grasps": 2, "proposer": {"checkpoint": "x.pt"}},
+                                ship={"role": "grasp", "alias": "multi", "default": True}))
+    assert loaded.stage_names() == ["train", "calibrate", "evaluate", "generate", "ship"]
 
 
 @pytest.mark.parametrize(("stages", "message"), [
@@ -33,6 +34,7 @@ def test_flags_of_the_stage_command_and_the_stage_own_keys_pass(tmp_path):
     ({"calibrate": {"trials": {"rank": 3}}}, r"stages.calibrate.trials: .*\['rank'\].*`grasp sim calibrate`"),
     ({"calibrate": {"opening": {"scale": [1.0]}}}, r"stages.calibrate.opening: .*\['scale'\]; known: cell"),
     ({"ship": {"alias": "multi", "colour": "red"}}, r"stages.ship: unknown setting\(s\) \['colour'\]"),
+    ({"ship": {"alias": "multi", "default": "multi-avg"}}, r"stages.ship.default: true \(this .*not 'multi-avg'"),
 ])
 def test_an_unknown_setting_is_named_with_what_is_known(tmp_path, stages, message):
     with pytest.raises(RecipeError, match=message):

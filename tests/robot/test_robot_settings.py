@@ -6,10 +6,11 @@ from grasp import manifest
 from robot.settings import RobotSettings
 
 
-def test_the_default_model_is_the_manifests_robot_default(monkeypatch):
+def test_the_default_model_is_the_manifests_one_default(monkeypatch):
     monkeypatch.delenv("ROBOT_MODEL", raising=False)
-    assert RobotSettings().model == manifest.load().default("robot") == "multi-avg"
-    assert RobotSettings().stream_settings().model == "multi-avg"  # what the gRPC client asks the service for
+    assert RobotSettings().model == manifest.load().default == "multi"
+    assert RobotSettings().stream_settings().model == "multi"  # what the gRPC client asks the service for
+    assert RobotSettings(model="multi-avg").stream_settings().model == "multi-avg"  # the other net, by name
 
 
 def test_a_given_model_overrides_the_default_without_a_manifest(monkeypatch, tmp_path):

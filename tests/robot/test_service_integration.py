@@ -131,6 +131,6 @@ def test_sim_pick_against_the_service(service_target):
     assert out.returncode == 0, out.stderr[-3000:]
     summary = json.loads(out.stdout)
     assert summary["trials"] == 2 and summary["model_version"]
-    assert summary["model"] == manifest.load().default("robot")  # the manifest's robot default (multi-avg)
+    assert summary["model"] == manifest.load().default  # the manifest's one default (multi)
     assert 0.0 <= summary["success_rate"] <= 1.0
     assert {r["object"] for r in summary["records"]} <= {f"random_urdfs/{i:03d}" for i in range(900, 1000)}

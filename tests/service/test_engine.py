@@ -180,7 +180,7 @@ def _ship_standins(store: Path, standins: list[Path], aliases: tuple[str, ...]) 
         info = read_model_info(path)
         entry = {"name": f"{info.name}-v{info.version}", "role": "stand-in", "alias": alias, "version": info.version,
                  "recipe": "recipes/standin.yaml", "source_commit": "standin"}
-        manifest.ship(store, entry, path, defaults={c: aliases[0] for c in manifest.CONSUMERS})
+        manifest.ship(store, entry, path, default=aliases[0])
 
 
 def test_a_store_serves_what_its_manifest_lists_and_refuses_what_disagrees(tmp_path):

@@ -24,14 +24,14 @@ def test_defaults(monkeypatch, tmp_path):
 
 def test_the_default_model_comes_from_the_manifest(monkeypatch, tmp_path):
     monkeypatch.delenv("GRASP_DEFAULT_MODEL", raising=False)
-    assert Settings().default_model == manifest.load().default("service") == "multi"
+    assert Settings().default_model == manifest.load().default == "multi"
     assert Settings(models_dir=tmp_path).default_model == "multi"  # no manifest there: the shipped one's
-    store = tmp_path / "store"  # a store of its own, whose service default is "single"
+    store = tmp_path / "store"  # a store of its own, whose default is "single"
     store.mkdir()
     (store / "singlegrasp-v3.onnx").write_bytes(b"")
     single = manifest.Entry("singlegrasp-v3", "single-grasp", "single", "singlegrasp-v3.onnx", "3",
                             "recipes/singlegrasp.yaml", "abc123")
-    own = manifest.Manifest(store, (single,), {c: "single" for c in manifest.CONSUMERS})
+    own = manifest.Manifest(store, (single,), "single")
     (store / manifest.MANIFEST_NAME).write_text(json.dumps(own.to_json()))
     assert Settings(models_dir=store).default_model == "single"  # the folder's own manifest
     assert Settings(models_dir=store, default_model="multi-avg").default_model == "multi-avg"

@@ -148,7 +148,7 @@ def test_service_planner_matches_onnx_planner(world, tiny_model):
     np.testing.assert_allclose(remote, local, atol=1e-6)
     (req,) = handler.seen
     assert req["path"] == "/grasps" and req["type"] == "image/png"
-    assert req["query"]["model"] == [manifest.load().default("sim")]  # the shipped manifest's, "multi" today
+    assert req["query"]["model"] == [manifest.load().default]  # the shipped manifest's, "multi" today
     assert float(req["query"]["scale"][0]) == pytest.approx(1.0)
 
 
