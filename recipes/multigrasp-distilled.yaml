@@ -1,7 +1,8 @@
 # The one-pass multi-grasp net distilled from `multi-avg` (multi-grasp v9; issue 29; docs/MODELS.md "One pass"):
 # v8's own weights (calibration dropped) trained on one view at a time, the teacher -- v8 averaged over the
 # square's eight symmetries (what `multi-avg` serves) -- looking at the very augmented view the student sees; its
-# averaged score map and offsets are soft targets beside the labels (grasp.training.distill). The augmentation
+# averaged score map and offsets are soft targets beside the labels, and its ranking of an image's anchors a
+# listwise one (grasp.training.distill). The augmentation
 # mirrors half of the images, so the student sees all eight symmetries. Opening scale 1.3 (v8's), the score
 # calibrated on validation trials; chosen against v4 (one view) and v8 (eight) on validation objects.
 # Run: grasp recipe run recipes/multigrasp-distilled.yaml   (train about 40 min on 2 cores; docs/RECIPES.md)
@@ -21,7 +22,7 @@ stages:
   train:
     reset-init: true   # validation during training measures the raw outputs
     teacher: {checkpoint: models/checkpoints/multigrasp-v8.pt, symmetries: all, w_score: 1.0, w_offsets: 1.0,
-              threads: 2}
+              w_rank: 1.0, temperature: 1.0, threads: 2}
     lr: 3.0e-4
     epochs: 2
     warmup-epochs: 0.1

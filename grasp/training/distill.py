@@ -5,7 +5,8 @@ The teacher is a multi-grasp checkpoint averaged over the square's symmetries
 very augmented view the student sees, and the student learns its averaged raw heads as soft targets beside the
 labels: the score map by binary cross-entropy against the teacher's probabilities (every anchor of every patch),
 the offsets by smooth-L1 weighted by the teacher's probability (a patch the teacher finds no grasp in teaches no
-rectangle).  The teacher runs in onnxruntime: on 2 CPU cores its eight views cost about 2.3 s a batch of 32,
+rectangle), and which anchor ranks first by a listwise term (the KL divergence of the softmax over an image's
+anchors).  The teacher runs in onnxruntime: on 2 CPU cores its eight views cost about 2.3 s a batch of 32,
 against about 8 s in torch (eager, the same threads).
 """
 
@@ -41,6 +42,8 @@ class TeacherConfig:
     symmetries: str = "all"  # grasp.models.symmetry.parse_symmetries
     w_score: float = 1.0
     w_offsets: float = 1.0
+    w_rank: float = 0.0  # the listwise term: which anchor ranks first (what top-1 and the served grasp are)
+    temperature: float = 1.0  # of the listwise term's softmax over an image's anchors
     threads: int = 0  # onnxruntime intra-op threads; 0 = its default
 
     def to_dict(self) -> dict:
@@ -79,7 +82,11 @@ def check_compatible(teacher: Teacher, student: MultiGraspNet) -> None:
 
 def distill_loss(logits: torch.Tensor, offsets: torch.Tensor, t_logits: torch.Tensor, t_offsets: torch.Tensor,
                  cfg: TeacherConfig) -> dict[str, torch.Tensor]:
-    """The soft terms ``kd_score`` and ``kd_reg`` (scalars).
+    """The soft terms ``kd_score``, ``kd_reg`` and, with ``w_rank``, ``kd_rank`` (scalars).
+
+    ``kd_score`` is a mean over every anchor, mostly background the teacher is sure of, so it hardly moves the
+    few anchors that compete for first place; ``kd_rank`` does: the KL divergence from the teacher's softmax over
+    an image's anchors (logits / ``temperature``) to the student's, times the temperature squared.
 
     Args:
         logits, t_logits (Tensor[B, NA, G, G]): the student's and the teacher's score logits.
@@ -90,5 +97,11 @@ def distill_loss(logits: torch.Tensor, offsets: torch.Tensor, t_logits: torch.Te
     diff = torch.cat([offsets[:, :, :4] - t_offsets[:, :, :4], wrap_angle(offsets[:, :, 4:] - t_offsets[:, :, 4:])], 2)
     per_anchor = F.smooth_l1_loss(diff, torch.zeros_like(diff), beta=SMOOTH_L1_BETA, reduction="none").mean(2)
     reg = (per_anchor * p).sum() / p.sum().clamp_min(1e-6)
-    return {"kd_score": cfg.w_score * score, "kd_reg": cfg.w_offsets * reg}
+    terms = {"kd_score": cfg.w_score * score, "kd_reg": cfg.w_offsets * reg}
+    if cfg.w_rank:
+        t = cfg.temperature
+        student, teacher = (F.log_softmax(x.flatten(1) / t, 1) for x in (logits, t_logits))
+        kl = F.kl_div(student, teacher, log_target=True, reduction="batchmean")
+        terms["kd_rank"] = cfg.w_rank * kl * t * t
+    return terms
 

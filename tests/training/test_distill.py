@@ -92,3 +92,22 @@ def test_a_distilling_run_logs_the_soft_terms_and_saves_its_teacher_in_the_confi
     assert saved["teacher"] == teacher and saved["augment"]["mirror"] == 0.5
     with pytest.raises(ValueError, match="distils a multi-grasp net"):
         train(_cfg(tmp_path / "single", "singlegrasp", teacher=teacher))
+
+
+def test_the_listwise_term_ranks_an_images_anchors_like_the_teacher():
+    cfg = TeacherConfig(checkpoint="unused", w_rank=1.0)
+    t_logits = torch.randn(2, 3, 4, 4)
+    t_offsets = torch.zeros(2, 3, 5, 4, 4)
+
+    def rank(logits: torch.Tensor, c: TeacherConfig = cfg) -> float:
+        return distill_loss(logits, t_offsets, t_logits, t_offsets, c)["kd_rank"].item()
+
+    assert rank(t_logits) == pytest.approx(0.0, abs=1e-6)
+    assert rank(t_logits + 3.0) == pytest.approx(0.0, abs=1e-5)  # a ranking: the level is kd_score's business
+    swapped = t_logits.clone()
+    first = t_logits[0].flatten().argmax()
+    last = t_logits[0].flatten().argmin()
+    flat = swapped[0].view(-1)
+    flat[first], flat[last] = t_logits[0].flatten()[last], t_logits[0].flatten()[first]
+    assert rank(swapped) > 0.1
+    assert "kd_rank" not in distill_loss(t_logits, t_offsets, t_logits, t_offsets, TeacherConfig("unused"))
