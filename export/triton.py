@@ -13,7 +13,7 @@ Triton's own pre/post-processing is not configured: a client sends float32 RGB
 [N, K, 5] / ``scores`` [N, K] outputs with ``grasp.postprocess.rank_grasps``.
 
 Usage: ``grasp export CKPT --out m.onnx --triton DIR``, or for an existing ONNX file
-``python -m export.triton models/multigrasp-v4.onnx DIR``.
+``python -m export.triton $(python -m grasp.manifest path) DIR``.
 """
 
 from __future__ import annotations

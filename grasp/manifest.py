@@ -283,3 +283,26 @@ def ship(models_dir: Path, entry: Entry | Mapping[str, Any], source_file: Path, 
         if e.file != entry.file:
             (models_dir / e.file).unlink(missing_ok=True)
     return new.path(entry)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m grasp.manifest path [ALIAS]``: the shipped file of ALIAS (default: the store's default),
+    relative to the working directory when inside it, for shell scripts; 2 with a usage line otherwise."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if not args or args[0] != "path" or len(args) > 2:
+        print("usage: python -m grasp.manifest path [ALIAS]", file=sys.stderr)
+        return 2
+    store = load()
+    try:
+        path = store.path(args[1] if len(args) == 2 else store.default)
+    except KeyError as e:
+        print(e.args[0], file=sys.stderr)
+        return 2
+    print(os.path.relpath(path) if path.resolve().is_relative_to(Path.cwd().resolve()) else path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -42,7 +42,15 @@ def run_figures(ctx: Context) -> dict[str, str]:
     elif "heldout" in outputs:
         physical = json.loads(Path(outputs["heldout"]).read_text())["framings"]["physical"]
         figures["heldout_cell_map50"] = f"{physical['map50']:.3f}"
-    return figures | ({"measured_in": str(ctx.run / "evaluate")} if figures else {})
+    return figures | ({"measured_in": _relative(ctx.run / "evaluate", ctx.recipe.root)} if figures else {})
+
+
+def _relative(path: Path, root: Path) -> str:
+    """``path`` relative to the repository (a manifest must not carry this machine's absolute paths)."""
+    try:
+        return path.resolve().relative_to(root.resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def ship_model(ctx: Context, s: dict[str, Any]) -> dict:

@@ -1,14 +1,14 @@
-# The one-pass multi-grasp net distilled from `multi-avg` (multi-grasp v9; issue 29; docs/MODELS.md "One pass"):
+# The one-pass multi-grasp net distilled from `multi-avg` (multi-grasp v10; issue 29; docs/MODELS.md "One pass"):
 # v8's own weights (calibration dropped) trained on one view at a time, the teacher -- v8 averaged over the
 # square's eight symmetries (what `multi-avg` serves) -- looking at the very augmented view the student sees; its
 # averaged score map and offsets are soft targets beside the labels, and its ranking of an image's anchors a
 # listwise one (grasp.training.distill). The augmentation
 # mirrors half of the images, so the student sees all eight symmetries. Opening scale 1.3 (v8's), the score
-# calibrated on validation trials; chosen against v4 (one view) and v8 (eight) on validation objects.
+# calibrated on validation trials; chosen against v4 (the one-pass `multi` it replaces) on validation objects.
 # Run: grasp recipe run recipes/multigrasp-distilled.yaml   (train about 40 min on 2 cores; docs/RECIPES.md)
 name: multigrasp-distilled
 model: multigrasp
-version: 9
+version: 10
 parent: models/checkpoints/multigrasp-v8.pt   # multi-grasp v8 (recipes/multigrasp-avg.yaml's model)
 data:
   - {path: ../shared/data/sim-scenes, repeat: 2}
@@ -38,10 +38,11 @@ stages:
   export:
     file: multigrasp.onnx
   choose:
-    # validation objects, seeds 100-102: the best mean of single and clutter attempt success
+    # validation objects, seeds 100-102: the best mean of single and clutter attempt success, against the one-pass
+    # model it replaces as `multi` (v4). v8 (`multi-avg`, eight passes) measured beside it on the same seeds stays
+    # better (results/distillation/validation-choice-v10-v4-v8.json), so `multi-avg` stays shipped as an option.
     against:
-      v4: {onnx: models/multigrasp-v4.onnx}
-      v8: {onnx: models/multigrasp-v8.onnx}
+      v4: {checkpoint: models/checkpoints/multigrasp-v4.pt}
     objects: validation
     seeds: [100, 101, 102]
     single: 120
@@ -61,3 +62,7 @@ stages:
   ship:
     role: grasp
     alias: multi
+    figures:
+      doc: docs/MODELS.md#multi-grasp-v10-shipped-as-multi-the-default-multi-avg-distilled-into-one-pass
+      measured_in: results/distillation   # the evaluate stage's reports, committed
+      gflops_per_image: "0.49"

@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || read -ra seeds <<< "$("$PY" -m sim.defaults HELDOUT_SEEDS)"
-MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-results/calibration/calibration-heldout}
+MODEL=${MODEL:-$("$PY" -m grasp.manifest path multi)} OUT=${OUT:-results/calibration/calibration-heldout}
 runs=runs/$(basename "$OUT")
 for s in "${seeds[@]}"; do
   "$PY" -m sim calibrate --model "$MODEL" --objects held-out --physics randomised --seed "$s" \

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Simulated grasp success of the shipped multi-grasp net (v4), v3 and the mask heuristic, side by side:
+# Simulated grasp success of multi-grasp v4 (shipped as `multi` until v10), v3 and the mask heuristic, side by side:
 # held-out objects 900-999, randomised physics, 30 single-object + 5 clutter scenes per seed, seeds 1-4
 # (none used to choose a model).  Writes runs/sim-compare/sS-*/results.json and results/sim/sim-compare.json.
 # Usage: bash scripts/sim_compare.sh [SEEDS...]        (from any directory)
@@ -8,9 +8,10 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || read -ra seeds <<< "$("$PY" -m sim.defaults HELDOUT_SEEDS)"
 mkdir -p runs && git show cd1e33f:models/multigrasp.onnx > runs/multigrasp-v3.onnx   # v3 as shipped before v4
+git show 4b22895:models/multigrasp-v4.onnx > runs/multigrasp-v4.onnx   # v4 as shipped before v10
 common=(--single 30 --clutter 5 --objects held-out --physics randomised --quiet)
 for s in "${seeds[@]}"; do
-  "$PY" -m sim evaluate --model models/multigrasp-v4.onnx --name multigrasp-v4 --baselines heuristic "${common[@]}" \
+  "$PY" -m sim evaluate --model runs/multigrasp-v4.onnx --name multigrasp-v4 --baselines heuristic "${common[@]}" \
       --seed "$s" --out "runs/sim-compare/s$s-v4"
   "$PY" -m sim evaluate --model runs/multigrasp-v3.onnx --name multigrasp-v3 --baselines none "${common[@]}" \
       --seed "$s" --out "runs/sim-compare/s$s-v3"

@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 seeds=("$@"); [ ${#seeds[@]} -gt 0 ] || read -ra seeds <<< "$("$PY" -m sim.defaults HELDOUT_SEEDS)"
-MODEL=${MODEL:-models/multigrasp-v4.onnx} OUT=${OUT:-results/sim/sim-scale.json}
+MODEL=${MODEL:-$("$PY" -m grasp.manifest path multi)} OUT=${OUT:-results/sim/sim-scale.json}
 runs=runs/$(basename "$OUT" .json)
 for k in 0.5 2.0; do
   for s in "${seeds[@]}"; do

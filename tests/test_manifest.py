@@ -219,3 +219,15 @@ def test_the_shipped_store_matches_its_files():
         assert (info.alias, info.version) == (e.alias, e.version), e.name
         assert e.figures.get("doc", "").startswith("docs/") and len(e.source_commit) == 40
     assert [i.path for i in find_models(store.models_dir)] == [store.path(e) for e in store.entries]
+
+
+def test_the_path_entry_point_prints_the_shipped_file_for_scripts(capsys, monkeypatch):
+    monkeypatch.chdir(manifest.SHIPPED_MODELS_DIR.parent)
+    store = manifest.load()
+    assert manifest.main(["path"]) == 0
+    assert capsys.readouterr().out.strip() == f"models/{store.entry(store.default).file}"
+    assert manifest.main(["path", "multi-avg"]) == 0
+    assert capsys.readouterr().out.strip() == f"models/{store.entry('multi-avg').file}"
+    assert manifest.main(["path", "nope"]) == 2
+    assert "aliases:" in capsys.readouterr().err
+    assert manifest.main([]) == 2 and "usage" in capsys.readouterr().err

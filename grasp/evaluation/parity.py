@@ -14,9 +14,9 @@ Cornell crops (``../shared/data/cornell-crops``):
 
 Usage (prints a JSON report; exit 1 when outside the tolerance)::
 
-    python -m grasp.evaluation.parity models/multigrasp-v4.onnx --provider tensorrt --precision fp16
+    python -m grasp.evaluation.parity $(python -m grasp.manifest path) --provider tensorrt --precision fp16
     python -m grasp.evaluation.parity --export-split DIR   # the validation split alone, to carry
-    python -m grasp.evaluation.parity models/multigrasp-v4.onnx --data DIR --subset all --provider cuda
+    python -m grasp.evaluation.parity $(python -m grasp.manifest path) --data DIR --subset all --provider cuda
 
 No torch: onnxruntime sessions through :func:`grasp.onnx_contract.open_session`.
 """
