@@ -196,12 +196,13 @@ def test_writes_into_a_store_are_refused_outside_ship(tmp_path):
 
 
 def test_the_shipped_default_is_the_one_pass_multi_grasp_net():
-    """One default for the service, the robot and the simulation: multi-grasp v4; multi-avg is asked for by name."""
+    """One default for the service, the robot and the simulation: multi-grasp v10; multi-avg is asked for by name."""
     store = manifest.load()
-    assert store.default == "multi" and store.entry(store.default).name == "multigrasp-v4"
+    assert store.default == "multi" and store.entry(store.default).name == "multigrasp-v10"
     assert json.loads((store.models_dir / manifest.MANIFEST_NAME).read_text())["format"] == 2
     assert {e.alias: e.name for e in store.entries} == {
-        "multi": "multigrasp-v4", "multi-avg": "multigrasp-v8", "single": "singlegrasp-v3", "objdet": "objdet-v6"}
+        "multi": "multigrasp-v10", "multi-avg": "multigrasp-v8", "single": "singlegrasp-v3", "objdet": "objdet-v6"}
+    assert "checkpoints/multigrasp-v4.pt" in {c.file for c in store.checkpoints}  # replaced: kept as a parent
 
 
 def test_the_shipped_store_matches_its_files():
