@@ -1,4 +1,4 @@
-# The shipped multi-grasp net `multi` (multi-grasp v4; docs/HISTORY.md "multi-grasp v4", docs/MODELS.md):
+# Multi-grasp v4 (`multi` until v10 replaced it; kept as v8's parent; docs/HISTORY.md "multi-grasp v4", docs/MODELS.md):
 # multi-grasp v3 fine-tuned on the shared physics-labelled sim scenes (successes +1, failures -1) mixed with
 # the Cornell crops, its opening scale chosen and its score calibrated on validation objects only.
 # Run: grasp recipe run recipes/multigrasp.yaml   (about 1 h 15 min on 2 cores; docs/RECIPES.md)
