@@ -1,11 +1,12 @@
-# The one-pass multi-grasp net distilled from `multi-avg` (multi-grasp v10; issue 29; docs/MODELS.md "One pass"):
+# The one-pass multi-grasp net distilled from `multi-avg` (multi-grasp v10; issue 29; docs/MODELS.md "Multi-grasp v10"):
 # v8's own weights (calibration dropped) trained on one view at a time, the teacher -- v8 averaged over the
 # square's eight symmetries (what `multi-avg` serves) -- looking at the very augmented view the student sees; its
 # averaged score map and offsets are soft targets beside the labels, and its ranking of an image's anchors a
 # listwise one (grasp.training.distill). The augmentation
-# mirrors half of the images, so the student sees all eight symmetries. Opening scale 1.3 (v8's), the score
-# calibrated on validation trials; chosen against v4 (the one-pass `multi` it replaces) on validation objects.
-# Run: grasp recipe run recipes/multigrasp-distilled.yaml   (train about 40 min on 2 cores; docs/RECIPES.md)
+# mirrors half of the images, so the student sees all eight symmetries. The opening scale chosen as v4's was
+# (validation trials in the simulation and the cell), the score calibrated on validation trials; chosen against
+# v4 (the one-pass `multi` it replaces) on validation objects.
+# Run: grasp recipe run recipes/multigrasp-distilled.yaml   (about 47 min on 2 cores; docs/RECIPES.md)
 name: multigrasp-distilled
 model: multigrasp
 version: 10
@@ -31,9 +32,12 @@ stages:
     seed: 0
     smoke: {epochs: 1, max-steps: 2, max-samples: 16, batch-size: 4}
   calibrate:
-    opening: 1.3
+    # the opening scale by v4's rule (recipes/multigrasp.yaml): validation trials in the simulation and in the
+    # simulated cell; then the score's Platt fit on ranks 1..5 of validation scenes, another seed than the sweep's
+    opening: {scales: [1.0, 1.15, 1.3, 1.45, 1.6], seed: 100, single: 120, clutter: 30, cell: true}
     trials: {objects: validation, seed: 101, single: 100, clutter: 20, ranks: 5}
     smoke:
+      opening: {scales: [1.0, 1.3], seed: 100, single: 2, clutter: 1, cell: false}
       trials: {objects: validation, seed: 102, single: 8, clutter: 0, ranks: 3}  # a Platt fit needs spread
   export:
     file: multigrasp.onnx
