@@ -27,16 +27,16 @@ from grasp.models.multigrasp import MultiGraspNet, SymmetryAveraged
 from grasp.models.onnx_graph import trace_to_onnx
 from grasp.models.symmetry import parse_symmetries
 from grasp.onnx_contract import INPUT_NAME, open_session
+from grasp.training.losses import SMOOTH_L1_BETA
 
 log = logging.getLogger("grasp.train")
 
 TEACHER_OUTPUTS = ("logits", "offsets")
-SMOOTH_L1_BETA = 0.1  # as the label regression (grasp.training.losses)
 
 
 @dataclass
 class TeacherConfig:
-    """``TrainConfig.teacher``: the teacher checkpoint, its views and the weights of the two soft terms."""
+    """``TrainConfig.teacher``: the teacher checkpoint, its views and the weights of the soft terms."""
 
     checkpoint: str
     symmetries: str = "all"  # grasp.models.symmetry.parse_symmetries

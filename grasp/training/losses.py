@@ -10,6 +10,8 @@ import torch.nn.functional as F
 from grasp.losses import iou_loss, rect_iou, wrap_angle
 from grasp.training.targets import BACKGROUND, NEGATIVE, POSITIVE
 
+SMOOTH_L1_BETA = 0.1  # offsets' units (patches, log-sizes, radians): quadratic only for small errors
+
 
 @dataclass
 class MultiGraspLossConfig:
@@ -67,7 +69,7 @@ def multigrasp_loss(logits: torch.Tensor, offsets: torch.Tensor, labels: torch.T
         p = offsets.permute(0, 1, 3, 4, 2)[pos]
         t = target.permute(0, 1, 3, 4, 2)[pos]
         diff = torch.cat([p[:, :4] - t[:, :4], wrap_angle(p[:, 4:] - t[:, 4:])], 1)
-        terms["reg"] = cfg.w_offsets * F.smooth_l1_loss(diff, torch.zeros_like(diff), beta=0.1)
+        terms["reg"] = cfg.w_offsets * F.smooth_l1_loss(diff, torch.zeros_like(diff), beta=SMOOTH_L1_BETA)
         d = decoded.permute(0, 1, 3, 4, 2)[pos]
         r = target_rects.permute(0, 1, 3, 4, 2)[pos]
         terms["iou"] = cfg.w_iou * iou_loss(d, r).mean()
