@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -288,8 +289,6 @@ def ship(models_dir: Path, entry: Entry | Mapping[str, Any], source_file: Path, 
 def main(argv: list[str] | None = None) -> int:
     """``python -m grasp.manifest path [ALIAS]``: the shipped file of ALIAS (default: the store's default),
     relative to the working directory when inside it, for shell scripts; 2 with a usage line otherwise."""
-    import sys
-
     args = sys.argv[1:] if argv is None else argv
     if not args or args[0] != "path" or len(args) > 2:
         print("usage: python -m grasp.manifest path [ALIAS]", file=sys.stderr)

@@ -20,12 +20,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import yaml
-
 REPO = Path(__file__).resolve().parents[1]
 RECIPE = REPO / "recipes" / "multigrasp-distilled.yaml"
 CORNELL = "../shared/data/cornell-crops"
 OPENING = "1.3"  # v8's opening scale, as every row ships
+INIT = REPO / "runs" / "multigrasp-distilled" / "train" / "init.pt"  # the recipe's train stage writes it
 
 
 def grasp(*argv: object) -> str:
@@ -34,16 +33,16 @@ def grasp(*argv: object) -> str:
     return subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, text=True).stdout
 
 
-def control_argv(out: Path) -> list[str]:
-    """The recipe's train stage without its teacher: the same data, schedule, augmentation and start."""
-    recipe = yaml.safe_load(RECIPE.read_text())
-    s = {k: v for k, v in recipe["stages"]["train"].items() if k not in ("teacher", "reset-init", "smoke")}
-    data = [d["path"] for d in recipe["data"]]
-    argv = ["train", "--model", "multigrasp", "--data", *data, "--data-repeat", *(str(d["repeat"]) for d in
-            recipe["data"]), "--init", "runs/multigrasp-distilled/train/init.pt", "--split", "object", "--out", out]
-    for key, value in s.items():
-        argv += [f"--{key}", json.dumps(value) if isinstance(value, dict) else str(value)]
-    return argv
+def control_argv(run: Path) -> list[str]:
+    """The recipe's own train-stage command (``recipe_stages.train_argv``) without its teacher, into
+    ``run``/train, from the init checkpoint the recipe's run made (its parent with the calibration dropped)."""
+    from grasp_cli.recipe_spec import load_recipe
+    from grasp_cli.recipe_stages import Context, train_argv
+
+    recipe = load_recipe(RECIPE)
+    stage = next(s for s in recipe.stages if s.kind == "train")
+    settings = {k: v for k, v in stage.effective(False).items() if k != "teacher"}
+    return train_argv(Context(recipe, run, smoke=False), settings, str(INIT))
 
 
 def score(checkpoint: Path | str, work: Path, name: str, symmetries: str = "") -> dict:
@@ -61,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first", type=Path, default=Path("runs/distill-ablation/kd-bce/best.pt"),
                     help="the first student (score map and offsets as soft targets, no listwise term)")
     ap.add_argument("--student", type=Path, default=Path("runs/multigrasp-distilled/train/best.pt"))
-    ap.add_argument("--control", type=Path, default=None, help="a labels-only run folder (trained if empty)")
+    ap.add_argument("--control", type=Path, default=None,
+                    help="a labels-only run folder: its train/ is trained when it has no best.pt")
     ap.add_argument("--work", type=Path, default=Path("runs/distill-ablation/onnx"))
     ap.add_argument("--out", type=Path, default=Path("results/distillation/cornell-validation.json"))
     args = ap.parse_args(argv)
@@ -77,10 +77,10 @@ def main(argv: list[str] | None = None) -> int:
         "student: + listwise term, eight views": score(args.student, work, "student-avg", "all"),
     }
     if args.control is not None:
-        if not (args.control / "best.pt").exists():
+        if not (args.control / "train" / "best.pt").exists():
             grasp(*control_argv(args.control))
-        rows["labels only, eight symmetries as augmentation, one view"] = score(args.control / "best.pt", work,
-                                                                                "control")
+        rows["labels only, eight symmetries as augmentation, one view"] = score(args.control / "train" / "best.pt",
+                                                                                work, "control")
     report = {"what": "Cornell validation (seed-0 object split) of issue 29's one-pass alternatives, opened to "
                       f"{OPENING}", "command": "python scripts/distill_ablation.py", "first": str(args.first),
               "student": str(args.student), "control": str(args.control), "rows": rows}

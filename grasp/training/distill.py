@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import tempfile
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,9 +45,6 @@ class TeacherConfig:
     w_rank: float = 0.0  # the listwise term: which anchor ranks first (what top-1 and the served grasp are)
     temperature: float = 1.0  # of the listwise term's softmax over an image's anchors
     threads: int = 0  # onnxruntime intra-op threads; 0 = its default
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class Teacher:
