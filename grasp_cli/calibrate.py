@@ -23,7 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="calibrate the multi-grasp score (and opening) on executed trials",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True, type=Path, help="multi-grasp checkpoint the trials' model came from")
-    p.add_argument("--trials", type=Path, default=None, help="trials.json written by `grasp sim calibrate`")
+    p.add_argument("--trials", type=Path, nargs="+", default=None,
+                   help="trials.json written by `grasp sim calibrate` (several: pooled, e.g. one per setup family)")
     p.add_argument("--opening-scale", type=float, default=None, help="multiply the exported widths by this")
     p.add_argument("--reset", action="store_true", help="first drop any opening scale and score calibration")
     p.add_argument("--out", required=True, type=Path, help="calibrated checkpoint to write")
@@ -60,16 +61,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fit_score(cfg, trials_path: Path) -> dict:
-    """Fit Platt scaling to the trials and compose it into ``cfg`` (in place); returns its record."""
+def _fit_score(cfg, trials_paths: list[Path]) -> dict:
+    """Fit Platt scaling to the trials (pooled over the files) and compose it into ``cfg`` (in place); returns its
+    record."""
     import numpy as np
 
     from grasp.evaluation.calibration import expected_calibration_error, fit_platt
 
-    record = json.loads(trials_path.read_text())
-    trials = record.get("trials") if isinstance(record, dict) else None
-    if not trials:
-        raise ValueError(f"{trials_path} holds no trials (expected the trials.json of `grasp sim calibrate`)")
+    trials, configs = [], []
+    for path in trials_paths:
+        record = json.loads(path.read_text())
+        found = record.get("trials") if isinstance(record, dict) else None
+        if not found:
+            raise ValueError(f"{path} holds no trials (expected the trials.json of `grasp sim calibrate`)")
+        trials += found
+        configs.append(record.get("config"))
     scores = np.array([t["score"] for t in trials])
     lifted = np.array([t["lifted"] for t in trials])
     platt = fit_platt(scores, lifted)
@@ -78,7 +84,7 @@ def _fit_score(cfg, trials_path: Path) -> dict:
                          "often in these trials, so calibrating would reverse the ranking")
     total = platt.compose(cfg.score_scale, cfg.score_shift)
     cfg.score_scale, cfg.score_shift = total.scale, total.shift
-    return {"trials": str(trials_path), "n": len(trials), "scenes": record.get("config"),
+    return {"trials": [str(p) for p in trials_paths], "n": len(trials), "scenes": configs,
             "fit": {"scale": platt.scale, "shift": platt.shift},
             "ece_before": expected_calibration_error(scores, lifted),
             "ece_after_in_sample": expected_calibration_error(platt(scores), lifted)}

@@ -17,8 +17,8 @@ GRASP_STAGES: dict[str, tuple[tuple[str, ...] | None, set[str]]] = {
     "train": (("train",), {"reset-init"}),
     "calibrate": (None, {"opening", "trials", "symmetries"}),
     "export": (None, {"file", "symmetries"}),
-    "choose": (("sim", "evaluate"), {"seeds", "against"}),
-    "evaluate": (("sim", "evaluate"), {"seeds", "cornell"}),
+    "choose": (("sim", "evaluate"), {"seeds", "against", "setups"}),
+    "evaluate": (("sim", "evaluate"), {"seeds", "cornell", "against", "setups"}),
     "ship": (None, {"role", "alias", "figures", "default", "checkpoint"}),
 }
 # the detector's recipe starts from a trained checkpoint (docs/HISTORY.md: how v4 and v5 were trained)
@@ -30,7 +30,7 @@ DETECTOR_STAGES: dict[str, tuple[tuple[str, ...] | None, set[str]]] = {
 }
 # nested settings -> the command their keys are flags of, or their own keys
 NESTED: dict[tuple[str, str], tuple[tuple[str, ...] | None, set[str]]] = {
-    ("calibrate", "trials"): (("sim", "calibrate"), set()),
+    ("calibrate", "trials"): (("sim", "calibrate"), {"setups"}),
     ("calibrate", "opening"): (None, {"scales", "seed", "single", "clutter", "cell", "cell-trials"}),
     ("evaluate", "cornell"): (("evaluate",), {"data"}),
 }

@@ -244,10 +244,14 @@ def calibrate(ctx: Context, s: dict[str, Any]) -> dict:
     result = {"checkpoint": str(out / "opened.pt"), "opening_scale": scale}
     if "trials" in s:
         opened = _export(ctx, str(out / "opened.pt"), out / "opened.onnx", ctx.recipe.version, s.get("symmetries", ""))
-        ctx.grasp("sim", "calibrate", "--model", opened, "--out", out / "calibration-val", "--quiet",
-              *flags(_objects(ctx, s["trials"])))
-        ctx.grasp("calibrate", "--checkpoint", out / "opened.pt", "--trials", out / "calibration-val" / "trials.json",
-              "--out", out / "calibrated.pt")
+        trials = []
+        for setup in _setups(s["trials"]):  # pooled over the setup families
+            folder = out / ("calibration-val" if setup is None else f"calibration-val-{setup}")
+            settings = {k: v for k, v in s["trials"].items() if k not in SCENE_KEYS} | {"setup": setup}
+            ctx.grasp("sim", "calibrate", "--model", opened, "--out", folder, "--quiet",
+                      *flags(_objects(ctx, settings)))
+            trials.append(folder / "trials.json")
+        ctx.grasp("calibrate", "--checkpoint", out / "opened.pt", "--trials", *trials, "--out", out / "calibrated.pt")
         result["checkpoint"] = str(out / "calibrated.pt")
     return {**result, "figures": _figures(out)}
 
@@ -265,11 +269,22 @@ def export(ctx: Context, s: dict[str, Any]) -> dict:
             "figures": []}
 
 
-def _evaluate(ctx: Context, name: str, model: str, seed: int, out: Path, s: dict[str, Any]) -> Path:
-    run = out / f"{name}-s{seed}"
+SCENE_KEYS = ("seeds", "against", "cornell", "setups", "setup")  # a choose / evaluate entry's keys that are not flags
+
+
+def _setups(s: dict[str, Any]) -> list[str | None]:
+    """The setup families (sim.setups) a choose or evaluate stage runs on: ``setups``, else ``setup``, else the
+    nominal camera (None)."""
+    return list(s.get("setups") or [s.get("setup")])
+
+
+def _evaluate(ctx: Context, name: str, model: str, seed: int, out: Path, s: dict[str, Any],
+              setup: str | None = None) -> Path:
+    run = out / (f"{name}-s{seed}" if setup is None else f"{name}-{setup}-s{seed}")
     if not (run / "results.json").is_file():
+        settings = {k: v for k, v in s.items() if k not in SCENE_KEYS} | {"setup": setup}
         ctx.grasp("sim", "evaluate", "--model", model, "--name", name, "--seed", seed, "--out", run, "--quiet",
-              *flags(_objects(ctx, {k: v for k, v in s.items() if k not in ("seeds", "against", "cornell")})))
+                  *flags(_objects(ctx, settings)))
     return run
 
 
@@ -282,11 +297,13 @@ def _candidate(ctx: Context, name: str, spec: dict[str, Any], out: Path) -> str:
 
 
 def choose(ctx: Context, s: dict[str, Any]) -> dict:
-    """This run's model against others on validation seeds; the best mean of single and clutter success wins."""
+    """This run's model against others on validation seeds (of every setup family in ``setups``, pooled); the best
+    mean of single and clutter success wins."""
     out = ctx.dir("choose")
     mine = f"v{ctx.recipe.version}"
     models = {mine: ctx.onnx(), **{n: _candidate(ctx, n, spec, out) for n, spec in (s.get("against") or {}).items()}}
-    runs = [_evaluate(ctx, name, model, seed, out, s) for seed in s["seeds"] for name, model in models.items()]
+    runs = [_evaluate(ctx, name, model, seed, out, s, setup)
+            for setup in _setups(s) for seed in s["seeds"] for name, model in models.items()]
     script(ctx, SIM_TABLE, "--choose", *runs, "--out", out / "choice.json")
     chosen = json.loads((out / "choice.json").read_text()).get("chosen")
     if chosen != mine:
@@ -295,13 +312,19 @@ def choose(ctx: Context, s: dict[str, Any]) -> dict:
 
 
 def evaluate(ctx: Context, s: dict[str, Any]) -> dict:
-    """Held-out figures: the simulation over seeds (beside ``baselines``), and Cornell's rectangle metric."""
+    """Held-out figures: the simulation over seeds (beside ``baselines`` and the ``against`` models, on the same
+    scenes), one table per setup family in ``setups`` (``heldout``: the nominal camera's, ``heldout-<setup>``), and
+    Cornell's rectangle metric."""
     out, model = ctx.dir("evaluate"), ctx.onnx()
     result: dict[str, Any] = {}
-    if s.get("seeds"):
-        runs = [_evaluate(ctx, f"v{ctx.recipe.version}", model, seed, out, s) for seed in s["seeds"]]
-        script(ctx, SIM_TABLE, *runs, "--out", out / "heldout.json")
-        result["heldout"] = str(out / "heldout.json")
+    against = {n: _candidate(ctx, n, spec, out) for n, spec in (s.get("against") or {}).items()}
+    for setup in _setups(s) if s.get("seeds") else []:
+        runs = [_evaluate(ctx, f"v{ctx.recipe.version}", model, seed, out, s, setup) for seed in s["seeds"]]
+        runs += [_evaluate(ctx, name, path, seed, out, s | {"baselines": "none"}, setup)
+                 for name, path in against.items() for seed in s["seeds"]]
+        key = "heldout" if setup is None else f"heldout-{setup}"
+        script(ctx, SIM_TABLE, *runs, "--out", out / f"{key}.json")
+        result[key] = str(out / f"{key}.json")
     if "cornell" in s:
         cornell = dict(s["cornell"])
         data = cornell.pop("data", ctx.recipe.parity)  # default: the parity images, Cornell's crops

@@ -40,7 +40,7 @@ def collect(cfg: EvaluateConfig, model: OnnxModel, ranks: int, progress: bool = 
         for setting, i, spec in tqdm(scenes, unit="scene", desc="calibration trials", disable=not progress):
             world.build(spec)
             obs = world.render(0)
-            ranked = model.predict(obs.rgb)
+            ranked = model.predict(obs.rgb, obs.calibration)
             layout = scene_layout(world, spec) if len(spec.objects) > 1 else None
             for r, (rect, score) in enumerate(zip(ranked.rects[:ranks], ranked.scores[:ranks], strict=True)):
                 result = execute(world, spec, obs.plan(rect), None, layout)

@@ -23,6 +23,7 @@ from sim.defaults import (
     TRAIN_OBJECTS,
 )
 from sim.physics import PHYSICS_MODES
+from sim.setups import SETUPS, TRAINING_SETUPS
 
 if TYPE_CHECKING:
     from sim.evaluate import EvaluateConfig
@@ -80,6 +81,14 @@ def _add_scene_options(p: argparse.ArgumentParser, objects: str) -> None:
         "--no-randomise", action="store_true", help="fixed colours, light, camera and no sensor noise"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--setup",
+        choices=sorted(SETUPS),
+        default=None,
+        help="a setup family (sim.setups; docs/SIM.md): its cameras, lights, object sizes and friction instead "
+        "of the nominal camera's, its frames framed by their cell's calibration; generate accepts "
+        f"{', '.join(TRAINING_SETUPS)} only",
+    )
 
 
 def _add_object_scale(p: argparse.ArgumentParser) -> None:
@@ -272,6 +281,7 @@ def _scene_fields(args: argparse.Namespace) -> dict:
         "physics": args.physics,
         "randomise": not args.no_randomise,
         "object_scale": args.object_scale,
+        "setup": args.setup,
     }
 
 

@@ -59,6 +59,7 @@ class EvaluateConfig:
     randomise: bool = True
     image_size: int = IMAGE_SIZE
     object_scale: tuple[float, float] = (1.0, 1.0)  # multiplier of every object's scale (log-uniform)
+    setup: str | None = None  # a setup family (sim.setups) instead of the nominal camera
 
     def validate(self) -> None:
         if self.physics not in PHYSICS_MODES:
@@ -69,7 +70,7 @@ class EvaluateConfig:
         self.draw_options().validate(self.randomise)
 
     def draw_options(self) -> DrawOptions:
-        return DrawOptions(object_scale=tuple(self.object_scale))
+        return DrawOptions(object_scale=tuple(self.object_scale), setup=self.setup)
 
 
 @dataclass

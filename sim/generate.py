@@ -20,6 +20,13 @@ Scenes with tools (``tool_fraction > 0``) save a :class:`sim.spec.ToolSceneSpec`
 net's own top ``n_model`` grasps on each view are executed too (on-policy labels:
 :func:`sim.labels.model_candidates`); the manifest records the model's path only, so
 keep the file unchanged while a run resumes.
+
+Scenes of a setup family (``setup``, :mod:`sim.setups`) are rendered by their
+own camera and written as the network sees them: the frame scaled by its cell's
+calibrated metres per pixel to the networks' object scale and centre-cropped to
+``image_size`` (:func:`grasp.framing.frame_to_input`, as the service frames a
+camera's frame), the labels with it; ``trials.json`` stays in the camera's pixels
+and ``framing.json`` holds the mapping (``grasp.framing.Framing``) and the frame's size.
 """
 
 from __future__ import annotations
@@ -29,9 +36,11 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
+from grasp.framing import frame_to_input, scale_for
 from sim.defaults import CAMERA_HEIGHT_RANGE, DEFAULT_ANTIPODAL, DEFAULT_RANDOM, TRAIN_OBJECTS
 from sim.engines import default_workers, imap_unordered
 from sim.gripper import SIM_FINGERS, Fingers
@@ -39,7 +48,8 @@ from sim.labels import LABEL_JAW_PX, encode_cornell, label_scene, model_candidat
 from sim.objects import check_training_objects, parse_objects
 from sim.planners import OnnxModel
 from sim.randomise import DrawOptions
-from sim.scene import IMAGE_SIZE, PHYSICS_MODES, EmptySceneError, make_scene
+from sim.scene import IMAGE_SIZE, PHYSICS_MODES, EmptySceneError, Observation, SceneSpec, make_scene
+from sim.setups import TRAINING_SETUPS
 from sim.tool_scenes import ToolWorld
 from sim.tools import TOOL_CLASSES
 
@@ -71,12 +81,13 @@ class GenerateConfig:
     tip_clearance: float = SIM_FINGERS.tip_clearance  # m, the fingertips' lowest height above the table
     model: str | None = None  # ONNX grasp model whose own grasps are executed too (on-policy labels)
     n_model: int = 0  # the model's top-ranked grasps executed per scene
+    setup: str | None = None  # a setup family (sim.setups.TRAINING_SETUPS) instead of the nominal camera
 
     def fingers(self) -> Fingers:
         return Fingers(self.closed_gap, self.tip_clearance)
 
     def draw_options(self) -> DrawOptions:
-        return DrawOptions(self.object_scale, self.camera_height, self.tool_fraction, self.tool_classes)
+        return DrawOptions(self.object_scale, self.camera_height, self.tool_fraction, self.tool_classes, self.setup)
 
     def validate(self) -> None:
         if self.scenes < 0:
@@ -94,6 +105,8 @@ class GenerateConfig:
         if self.model and not Path(self.model).is_file():
             raise ValueError(f"no model file {self.model}")
         self.draw_options().validate(self.randomise)
+        if self.setup is not None and self.setup not in TRAINING_SETUPS:
+            raise ValueError(f"setup {self.setup} is held out: training data may use only {', '.join(TRAINING_SETUPS)}")
         self.fingers().validate()
         check_training_objects(parse_objects(self.objects))
 
@@ -141,12 +154,21 @@ def _model(path: str, top_k: int) -> OnnxModel:
     return _MODELS[path, top_k]
 
 
-def _proposer(cfg: GenerateConfig):
+def _proposer(cfg: GenerateConfig, jaw_px: float):
     """The model's candidates for a view, or None without a model."""
     if not cfg.model:
         return None
     model = _model(cfg.model, cfg.n_model)
-    return lambda obs: model_candidates(obs, model.predict(obs.rgb).rects, model.opening_scale, cfg.jaw_px)
+    return lambda obs: model_candidates(
+        obs, model.predict(obs.rgb, obs.calibration).rects, model.opening_scale, jaw_px
+    )
+
+
+def jaw_for(cfg: GenerateConfig, spec: SceneSpec) -> float:
+    """The labels' jaw size in the camera's pixels: ``cfg.jaw_px`` as the network sees it (a setup scene's
+    frame is scaled by its calibration; the jaw size is not executed, only regressed)."""
+    calibration = spec.camera.calibration
+    return cfg.jaw_px if calibration is None else cfg.jaw_px / scale_for(calibration)
 
 
 def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
@@ -166,19 +188,19 @@ def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
         return SceneFiles(index, {f"{stem}{SKIPPED}": json.dumps({"reason": str(e)}).encode()},
                           stats | cost | {"skipped": True})
     labelled = label_scene(
-        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, cfg.jaw_px, cfg.fingers(),
-        _proposer(cfg),
+        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, jaw_for(cfg, spec), cfg.fingers(),
+        _proposer(cfg, jaw_for(cfg, spec)),
     )
     trials = [
         {"kind": c.kind, "target": c.target, "rect": [float(v) for v in c.rect], **r.to_dict()}
         for c, r in zip(labelled.candidates, labelled.results, strict=True)
     ]
     obs = labelled.observation
-    files = {
-        f"{stem}scene.json": spec.to_json().encode(),
-        f"{stem}trials.json": json.dumps(trials).encode(),
-        **encode_cornell(stem, obs.rgb, obs.depth, labelled.positives, labelled.negatives),
-    }
+    files = {f"{stem}scene.json": spec.to_json().encode(), f"{stem}trials.json": json.dumps(trials).encode()}
+    if obs.calibration is None:
+        files |= encode_cornell(stem, obs.rgb, obs.depth, labelled.positives, labelled.negatives)
+    else:
+        files |= net_view(stem, obs, labelled.positives, labelled.negatives, cfg.image_size)
     stats |= {
         "objects": len(spec.objects),
         "trials": len(trials),
@@ -187,6 +209,24 @@ def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
         "cpu_seconds": time.process_time() - c0,
     }
     return SceneFiles(index, files, stats)
+
+
+def net_view(stem: str, obs: Observation, positives: np.ndarray, negatives: np.ndarray, size: int) -> dict[str, bytes]:
+    """A setup scene's sample as the network sees it: ``framing.json`` and :func:`encode_cornell`'s files.
+
+    Rectangles whose centre leaves the crop are dropped.
+    """
+    rgb, framing = frame_to_input(obs.rgb, size, scale_for(obs.calibration))
+    m = np.array([[framing.scale, 0.0, framing.offset_x], [0.0, framing.scale, framing.offset_y]])
+    depth = cv2.warpAffine(obs.depth, m, (size, size), flags=cv2.INTER_NEAREST, borderValue=0.0)
+
+    def inside(rects: np.ndarray) -> np.ndarray:
+        r = framing.to_net(rects)
+        return r[np.all((r[:, :2] >= 0) & (r[:, :2] < size), axis=1)]
+
+    record = asdict(framing) | {"frame_size": [int(obs.rgb.shape[1]), int(obs.rgb.shape[0])]}
+    return {f"{stem}framing.json": json.dumps(record).encode(),
+            **encode_cornell(stem, rgb, depth, inside(positives), inside(negatives))}
 
 
 def _task(args: tuple[int, GenerateConfig]) -> SceneFiles:

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from grasp import manifest
-from grasp.framing import frame_to_input
+from grasp.framing import frame_to_input, scale_for
 from grasp.geometry import wrap_angle
 from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES, open_session
 from grasp.postprocess import Ranked, rank_grasps
@@ -62,13 +62,28 @@ class OnnxModel:
         self.top_k, self.min_score = top_k, min_score
         self.path = Path(path)
 
-    def predict(self, rgb: np.ndarray) -> Ranked:
-        """Ranked grasps (frame pixels) for an RGB frame (H, W, 3) uint8 rendered by the sim camera."""
-        net, framing = frame_to_input(rgb, self.input_size, scale=frame_scale(self.object_scale))
+    def predict(self, rgb: np.ndarray, metres_per_pixel: float | None = None) -> Ranked:
+        """Ranked grasps (frame pixels) for an RGB frame (H, W, 3) uint8 rendered by a sim camera.
+
+        ``metres_per_pixel``: the frame's at the table, as its cell's calibration reports
+        (``Observation.calibration``); None: the nominal camera's.
+        """
+        net, framing = frame_to_input(rgb, self.input_size, scale=self.scale(metres_per_pixel))
         x = np.ascontiguousarray(net.transpose(2, 0, 1)[None].astype(np.float32))
         rects, scores = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: x})
         ranked = rank_grasps(rects[0], scores[0], top_k=self.top_k, min_score=self.min_score)
         return Ranked(framing.to_frame(ranked.rects), ranked.scores)
+
+
+    def scale(self, metres_per_pixel: float | None) -> float:
+        """Network px per frame px for a frame of ``metres_per_pixel`` (None: the nominal camera's)."""
+        return _net_scale(metres_per_pixel, self.object_scale)
+
+
+def _net_scale(metres_per_pixel: float | None, object_scale: float) -> float:
+    if metres_per_pixel is None:
+        return frame_scale(object_scale)
+    return scale_for(metres_per_pixel, object_scale)
 
 
 class ServiceModel:
@@ -90,13 +105,15 @@ class ServiceModel:
         self.url = url.rstrip("/")
         self.model = model or manifest.default_alias()
         self.top_k, self.timeout = top_k, timeout
-        self.scale = frame_scale(object_scale)
+        self.object_scale = object_scale
 
-    def predict(self, rgb: np.ndarray) -> Ranked:
+    def predict(self, rgb: np.ndarray, metres_per_pixel: float | None = None) -> Ranked:
+        """As :meth:`OnnxModel.predict`, through the service."""
         ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         if not ok:
             raise RuntimeError("cannot encode the frame as PNG")
-        query = urllib.parse.urlencode({"model": self.model, "top_k": self.top_k, "scale": self.scale})
+        scale = _net_scale(metres_per_pixel, self.object_scale)
+        query = urllib.parse.urlencode({"model": self.model, "top_k": self.top_k, "scale": scale})
         req = urllib.request.Request(
             f"{self.url}/grasps?{query}",
             data=png.tobytes(),
@@ -125,7 +142,7 @@ class ModelPlanner:
         self.model, self.name = model, name
 
     def plan(self, obs: Observation, rng: np.random.Generator) -> np.ndarray | None:
-        ranked = self.model.predict(obs.rgb)
+        ranked = self.model.predict(obs.rgb, obs.calibration)
         return ranked.rects[0] if len(ranked.rects) else None
 
 

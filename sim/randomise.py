@@ -13,19 +13,22 @@ dropout of up to 50 % of the pixels at depth edges.
 an object scale multiplier range (log-uniform), a camera-height range, and a
 fraction of objects drawn as procedural tools (:mod:`sim.tools`).  With the
 default options no extra random number is drawn, so a seed gives exactly the
-scene it gave before the options existed.
+scene it gave before the options existed.  ``DrawOptions.setup`` names a setup
+family (:mod:`sim.setups`) whose ranges replace the camera, light colour, object
+scale and friction draws, and whose scenes carry their cell's calibration.
 """
 
 from __future__ import annotations
 
 import colorsys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from sim.defaults import CAMERA_HEIGHT_RANGE
 from sim.objects import NAMED_OBJECTS, ObjectRef
 from sim.physics import FRICTION_RANGE, LENIENT_FRICTION, LENIENT_MASS, MASS_RANGE, PHYSICS_MODES
+from sim.setups import Setup, calibration_factor, draw_tilt, log_uniform, setup_named
 from sim.spec import (
     IMAGE_SIZE,
     TABLE_Z,
@@ -57,7 +60,7 @@ SHADOW_PROBABILITY = 0.25
 TEXTURE_PROBABILITY = 0.8
 TEXTURE_PERIOD_RANGE = (1.5, 12.0)  # texels
 FLIP_PROBABILITY = 0.5  # tools dropped upside down
-CAMERA_HEIGHT_LIMITS = (0.3, 1.2)  # m: lower cuts most objects; higher shows the table's edge (0.7 m wide)
+CAMERA_HEIGHT_LIMITS = (0.25, 1.2)  # m: lower cuts most objects; higher shows the table's edge (0.7 m wide)
 
 
 @dataclass(frozen=True)
@@ -69,13 +72,20 @@ class DrawOptions:
     ``camera_height``: (lo, hi) metres above the table, uniform (randomised
     scenes only; ``--no-randomise`` keeps the nominal 0.65 m);
     ``tool_fraction``: probability that an object is a procedural tool of
-    ``tool_classes`` instead of a catalogue object.
+    ``tool_classes`` instead of a catalogue object; ``setup``: a
+    :data:`sim.setups.SETUPS` family (its ranges replace ``object_scale`` and
+    ``camera_height``, which must stay at their defaults).
     """
 
     object_scale: tuple[float, float] = (1.0, 1.0)
     camera_height: tuple[float, float] = CAMERA_HEIGHT_RANGE
     tool_fraction: float = 0.0
     tool_classes: tuple[str, ...] = TOOL_CLASSES
+    setup: str | None = None
+
+    def family(self) -> Setup | None:
+        """The setup family, or None for the nominal draw."""
+        return None if self.setup is None else setup_named(self.setup)
 
     def validate(self, randomise: bool = True) -> None:
         """Raise ``ValueError`` naming the first option out of range."""
@@ -90,6 +100,13 @@ class DrawOptions:
             )
         if not randomise and tuple(self.camera_height) != CAMERA_HEIGHT_RANGE:
             raise ValueError("a camera height range needs randomised scenes (drop --no-randomise)")
+        if self.setup is not None:
+            self.family().validate()
+            if not randomise:
+                raise ValueError("a setup family needs randomised scenes (drop --no-randomise)")
+            if tuple(self.object_scale) != (1.0, 1.0) or tuple(self.camera_height) != CAMERA_HEIGHT_RANGE:
+                raise ValueError(f"setup {self.setup} draws the object scale and camera height itself: "
+                                 "leave --object-scale and --camera-height at their defaults")
         if not 0.0 <= self.tool_fraction <= 1.0:
             raise ValueError(f"tool fraction must be within 0-1, got {self.tool_fraction}")
         unknown = sorted(set(self.tool_classes) - set(TOOL_CLASSES))
@@ -105,13 +122,6 @@ def flat_quaternion(rng: np.random.Generator) -> tuple[float, float, float, floa
     cr, sr = np.cos(flip / 2), np.sin(flip / 2)
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
     return (float(sr * cy), float(sr * sy), float(cr * sy), float(cr * cy))
-
-
-def _scale_multiplier(rng: np.random.Generator, lo: float, hi: float) -> float:
-    """Log-uniform in [lo, hi]; no draw for a single value (the default draws nothing)."""
-    if lo == hi:
-        return float(lo)
-    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
 
 
 def _random_color(rng: np.random.Generator, sat: tuple[float, float], val: tuple[float, float]) -> tuple:
@@ -144,6 +154,9 @@ def draw_scene(
         raise ValueError(f"physics must be one of {PHYSICS_MODES}, got {physics!r}")
     if n_objects < 1:
         raise ValueError("a scene needs at least one object")
+    family = options.family()
+    scale_range = options.object_scale if family is None else family.object_scale
+    friction_range = FRICTION_RANGE if family is None else family.friction
     picks = rng.choice(len(refs), size=n_objects, replace=n_objects > len(refs))
     radius = DROP_RADIUS_SINGLE if n_objects == 1 else DROP_RADIUS_CLUTTER
     objects = []
@@ -158,11 +171,11 @@ def draw_scene(
         else:
             key = ref.key
             scale = NAMED_OBJECTS[ref.key][1] if ref.is_named else float(rng.uniform(*SCALE_RANGE))
-        scale *= _scale_multiplier(rng, *options.object_scale)
+        scale *= log_uniform(rng, *scale_range)
         xy = rng.uniform(-radius, radius, size=2)
         color = (*_random_color(rng, (0.3, 1.0), (0.3, 1.0)), 1.0) if randomise else (0.8, 0.3, 0.2, 1.0)
         if physics == "randomised":
-            mass, friction = float(rng.uniform(*MASS_RANGE)), float(rng.uniform(*FRICTION_RANGE))
+            mass, friction = float(rng.uniform(*MASS_RANGE)), float(rng.uniform(*friction_range))
         else:
             mass, friction = LENIENT_MASS, LENIENT_FRICTION
         objects.append(
@@ -193,25 +206,13 @@ def draw_scene(
         azim = rng.uniform(0, 2 * np.pi)
         light = LightSpec(
             (float(np.cos(elev) * np.cos(azim)), float(np.cos(elev) * np.sin(azim)), float(np.sin(elev))),
-            _random_color(rng, (0, 0.15), (0.9, 1.0)),
+            _random_color(rng, (0, 0.15 if family is None else family.light_saturation), (0.9, 1.0)),
             float(rng.uniform(0.45, 0.7)),
             float(rng.uniform(0.25, 0.5)),
             float(rng.uniform(0.0, 0.2)),
             bool(rng.random() < SHADOW_PROBABILITY),
         )
-        distance = float(rng.uniform(*options.camera_height))
-        camera = CameraSpec(
-            image_size,
-            image_size,
-            fov_for(image_size),
-            distance,
-            (float(rng.uniform(-MAX_TILT, MAX_TILT)), float(rng.uniform(-MAX_TILT, MAX_TILT))),
-            (
-                float(rng.uniform(-TARGET_JITTER, TARGET_JITTER)),
-                float(rng.uniform(-TARGET_JITTER, TARGET_JITTER)),
-                TABLE_Z,
-            ),
-        )
+        camera = _nominal_camera(rng, image_size, options) if family is None else _setup_camera(rng, family)
         noise = NoiseSpec(
             float(rng.uniform(*RGB_SIGMA_RANGE)),
             float(rng.uniform(*DEPTH_SIGMA_RANGE)),
@@ -227,3 +228,25 @@ def draw_scene(
     if options.tool_fraction > 0:
         return ToolSceneSpec(seed, objects, table, light, camera, noise, physics, tools=tools)
     return SceneSpec(seed, objects, table, light, camera, noise, physics)
+
+
+def _target(rng: np.random.Generator) -> tuple[float, float, float]:
+    """Where the camera aims: within :data:`TARGET_JITTER` of the table centre."""
+    jitter = rng.uniform(-TARGET_JITTER, TARGET_JITTER, size=2)
+    return float(jitter[0]), float(jitter[1]), TABLE_Z
+
+
+def _nominal_camera(rng: np.random.Generator, image_size: int, options: DrawOptions) -> CameraSpec:
+    """The nominal camera: ``options.camera_height``, tilted at most :data:`MAX_TILT` about each axis."""
+    distance = float(rng.uniform(*options.camera_height))
+    tilt = (float(rng.uniform(-MAX_TILT, MAX_TILT)), float(rng.uniform(-MAX_TILT, MAX_TILT)))
+    return CameraSpec(image_size, image_size, fov_for(image_size), distance, tilt, _target(rng))
+
+
+def _setup_camera(rng: np.random.Generator, family: Setup) -> CameraSpec:
+    """A camera of a setup family, with the metres per pixel at the table its cell's calibration reports."""
+    size = int(family.image_sizes[int(rng.integers(len(family.image_sizes)))])
+    fov, distance = float(rng.uniform(*family.fov_deg)), float(rng.uniform(*family.camera_height))
+    camera = CameraSpec(size, size, fov, distance, draw_tilt(rng, family), _target(rng))
+    truth = camera.camera().metres_per_pixel(TABLE_Z)
+    return replace(camera, calibration=truth * calibration_factor(rng, family))

@@ -155,6 +155,8 @@ class Observation:
         depth_true (ndarray[H, W] float32): noise-free depth.
         mask (ndarray[H, W] int32): scene object index + 1, 0 for table/background.
         camera: the camera that took it.
+        calibration: metres per pixel at the table that the cell's calibration reports (``CameraSpec``'s);
+            None for the nominal camera.
     """
 
     rgb: np.ndarray
@@ -162,6 +164,7 @@ class Observation:
     depth_true: np.ndarray
     mask: np.ndarray
     camera: Camera
+    calibration: float | None = None
 
     @cached_property
     def heights(self) -> np.ndarray:
@@ -296,7 +299,7 @@ class World:
         rgb, depth = (
             apply_noise(rgb, depth_true, spec.noise, noise_key) if noise else (rgb, depth_true.copy())
         )
-        return Observation(rgb, depth, depth_true, mask, cam)
+        return Observation(rgb, depth, depth_true, mask, cam, spec.camera.calibration)
 
 
 def apply_noise(

@@ -79,6 +79,9 @@ class CameraSpec:
     target: tuple[float, float, float] = (0.0, 0.0, TABLE_Z)
     near: float = 0.05
     far: float = 2.0
+    # metres per pixel at the table that the cell's calibration reports (sim.setups); None: the nominal
+    # camera, whose frames go to the networks at the nominal scale (sim.camera.frame_scale)
+    calibration: float | None = None
 
     def camera(self) -> Camera:
         k = Intrinsics.from_fov(self.width, self.height, self.fov_deg, self.near, self.far)
@@ -108,7 +111,12 @@ class SceneSpec:
     version: int = SCENE_VERSION
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """As :func:`dataclasses.asdict`, less a nominal camera's ``calibration`` (None): such scenes save as they
+        did before setup families existed."""
+        d = asdict(self)
+        if d["camera"]["calibration"] is None:
+            del d["camera"]["calibration"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> SceneSpec:

@@ -90,3 +90,24 @@ def test_a_parent_recipe_gives_the_checkpoint_its_finished_run_made(tmp_path):
     done.parent.mkdir(parents=True)
     done.write_text(json.dumps({"outputs": {"checkpoint": "runs/base/train/best.pt", "figures": []}}))
     assert parent_checkpoint(child) == "runs/base/train/best.pt"
+
+
+@pytest.mark.slow
+def test_evaluate_runs_every_setup_family_and_the_against_models_on_the_same_scenes(tmp_path):
+    from grasp_cli.recipe_stages import evaluate
+
+    r = load_recipe(REPO / "recipes" / "multigrasp-distilled.yaml")
+    ctx = Context(r, tmp_path, smoke=False, outputs={"export": {"onnx": str(REPO / "models/multigrasp-v10.onnx")}})
+    settings = {"objects": "held-out", "seeds": [3], "single": 2, "clutter": 0, "baselines": "heuristic",
+                "physics": "randomised", "setups": [None, "wide"],
+                "against": {"other": {"onnx": str(REPO / "models/multigrasp-v10.onnx")}}}
+    result = evaluate(ctx, settings)
+    assert set(result) >= {"heldout", "heldout-wide"}
+    for key in ("heldout", "heldout-wide"):
+        table = json.loads(Path(result[key]).read_text())["planners"]
+        assert set(table) == {"v10", "other", "heuristic"}
+        # the same model on the same scenes: the same figures
+        assert table["other"]["single_success"] == table["v10"]["single_success"]
+    wide = json.loads((tmp_path / "evaluate" / "v10-wide-s3" / "results.json").read_text())
+    nominal = json.loads((tmp_path / "evaluate" / "v10-s3" / "results.json").read_text())
+    assert wide["config"]["setup"] == "wide" and nominal["config"]["setup"] is None
