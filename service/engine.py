@@ -23,7 +23,10 @@ kernel search there), and ``io_binding`` runs batches through
 Admission is bounded: :meth:`Engine.admit` counts a request from before its body
 is read until it is answered and refuses (QUEUE_FULL) beyond ``queue_size`` plus
 what the sessions can hold, so a rejection costs microseconds and the queue never
-grows without bound.
+grows without bound.  A *reserved* request (a gRPC stream's frame) is admitted past
+that capacity: each stream holds one frame in work and the streams are capped
+(``grpc_max_concurrent_rpcs``), so the excess is bounded, and a flood of one-off
+requests is refused while the robot's stream keeps its frames.
 """
 
 from __future__ import annotations
@@ -239,6 +242,7 @@ class ModelRunner:
         self._cond = threading.Condition()
         self._closed = False
         self._admitted = 0
+        self._reserved = 0  # of which admitted past the capacity (admit(reserved=True))
         self._service_s = 0.0  # EWMA of seconds per batch
         self._threads: list[threading.Thread] = []
         # a model exported with a static batch of 1 (e.g. Ultralytics' default) runs one image at a time
@@ -289,19 +293,21 @@ class ModelRunner:
                 "onnxruntime_providers": list(self.session_providers)}
 
     @contextlib.contextmanager
-    def admit(self) -> Iterator[None]:
-        """Count one request in the pipeline; QUEUE_FULL when ``capacity`` are already in."""
+    def admit(self, reserved: bool = False) -> Iterator[None]:
+        """Count one request in the pipeline; QUEUE_FULL when ``capacity`` are already in, unless ``reserved``."""
         with self._cond:
-            if self._admitted >= self.capacity:
+            if self._admitted >= self.capacity and not reserved:
                 raise ServiceError(ErrorKind.QUEUE_FULL,
                                    f"model {self.info.alias!r} is at capacity ({self.capacity} requests "
                                    "in progress); retry later", retry_after_s=self.retry_after_s())
             self._admitted += 1
+            self._reserved += reserved
         try:
             yield
         finally:
             with self._cond:
                 self._admitted -= 1
+                self._reserved -= reserved
 
     @property
     def admitted(self) -> int:
@@ -324,7 +330,7 @@ class ModelRunner:
         with self._cond:
             if self._closed:
                 raise ServiceError(ErrorKind.NOT_READY, "the engine is shut down")
-            if len(self._queue) >= self.capacity:
+            if len(self._queue) >= self.capacity + self._reserved:
                 raise ServiceError(ErrorKind.QUEUE_FULL, f"queue of {self.info.alias!r} is full",
                                    retry_after_s=self.retry_after_s())
             self._queue.append(job)

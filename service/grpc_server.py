@@ -11,6 +11,8 @@ are built from its result (``to_result``).
   holds at most one frame in work and one pending; a newer frame replaces the
   pending one, which is dropped and counted (``dropped_before``), so a client
   sending faster than it is served sees fresh results, never a growing queue.
+  Its frames are admitted past the models' capacity (``service.engine``): a flood of
+  ``Detect`` or HTTP requests gets QUEUE_FULL, the stream keeps its frames.
   A frame that cannot be served gets a result with ``error`` set.
 * ``grpc.health.v1.Health`` answers from the pipeline's readiness (NOT_SERVING
   while loading or draining); server reflection lists all three services.
@@ -155,12 +157,12 @@ class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
         self.pipeline = pipeline
         self.metrics = metrics
 
-    async def _detect(self, frame: grasp_pb2.Frame, started: float,
-                      context: grpc.aio.ServicerContext) -> grasp_pb2.GraspResult:
+    async def _detect(self, frame: grasp_pb2.Frame, started: float, context: grpc.aio.ServicerContext,
+                      stream: bool = False) -> grasp_pb2.GraspResult:
         remaining = context.time_remaining()
         ask = GraspRequest(model=frame.model or None, top_k=frame.top_k or None, min_score=frame.min_score,
                            scale=frame.scale or None, deadline_ms=None if remaining is None else remaining * MS,
-                           object=frame.object or None, rule=frame.rule or None)
+                           object=frame.object or None, rule=frame.rule or None, stream=stream)
         return to_result(await self.pipeline.handle(ask, partial(self._image, frame), started), frame)
 
     async def _image(self, frame: grasp_pb2.Frame) -> bytes:
@@ -206,7 +208,7 @@ class GraspDetectorServicer(grasp_pb2_grpc.GraspDetectorServicer):
                 if self.pipeline.draining:
                     await context.abort(grpc.StatusCode.UNAVAILABLE, "draining: the server is shutting down")
                 try:
-                    result = await self._detect(frame, received, context)
+                    result = await self._detect(frame, received, context, stream=True)
                     self._observe(STREAM_ROUTE, grpc.StatusCode.OK, received)
                 except ServiceError as err:
                     self.metrics.rejections.labels(err.kind.value).inc()

@@ -65,6 +65,7 @@ class GraspRequest:
     deadline_ms: float | None = None  # the client's budget (HTTP X-Deadline-Ms, gRPC deadline)
     object: str | None = None
     rule: str | None = None
+    stream: bool = False  # a gRPC stream's frame: admitted past the capacity (service.engine)
 
 
 @dataclass(frozen=True)
@@ -145,7 +146,7 @@ class RequestPipeline:
         obj = self.object_request(request.object, request.rule)
         deadline = self.deadline(started, request.deadline_ms)
         data = await read()  # before admission: a slow upload holds its connection, never a place in the queue
-        with self.admit(params, obj):
+        with self.admit(params, obj, reserved=request.stream):
             if obj is None:
                 return await self.detect(data, params, deadline, started)
             return await self.detect_object(data, params, obj, deadline, started)
@@ -197,16 +198,16 @@ class RequestPipeline:
         return started + min(budget, self.settings.request_timeout_ms) / MS
 
     @contextlib.contextmanager
-    def admit(self, params: Params, obj: ObjectRequest | None = None) -> Iterator[None]:
-        """Admit one request (NOT_READY while loading or draining, QUEUE_FULL at capacity): in the grasp
-        model's pipeline and, for an object request, the detector's too."""
+    def admit(self, params: Params, obj: ObjectRequest | None = None, reserved: bool = False) -> Iterator[None]:
+        """Admit one request (NOT_READY while loading or draining, QUEUE_FULL at capacity unless ``reserved``):
+        in the grasp model's pipeline and, for an object request, the detector's too."""
         if not self.ready:
             raise ServiceError(ErrorKind.NOT_READY, "draining: the server is shutting down" if self.draining
                                else "not ready: the models are loading", retry_after_s=1)
         with contextlib.ExitStack() as stack:
-            stack.enter_context(self.engine.runner(params.model.name).admit())
+            stack.enter_context(self.engine.runner(params.model.name).admit(reserved))
             if obj is not None:
-                stack.enter_context(self.engine.runner(obj.detector.name).admit())
+                stack.enter_context(self.engine.runner(obj.detector.name).admit(reserved))
             yield
 
     # --- plain requests ---

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Iterator
@@ -242,3 +243,21 @@ def test_fp16_on_the_cpu_runs_a_converted_graph_close_to_fp32(runner_factory):
     r32, s32, _ = plain.submit(img, _far(), _outputs).result(WAIT_S)
     assert r16.dtype == np.float32 and r16.shape == r32.shape  # fp32 inputs and outputs kept
     assert 0 < np.abs(s16 - s32).max() < 0.02  # really another graph, and close
+
+
+def test_a_reserved_request_is_admitted_past_the_capacity_and_queued(runner_factory):
+    """A stream's frame (admit(reserved=True)) gets in while one-off requests are refused at capacity."""
+    runner = runner_factory(sessions=1, max_batch=1, queue_size=1)
+    with contextlib.ExitStack() as held:
+        for _ in range(runner.capacity):
+            held.enter_context(runner.admit())
+        with pytest.raises(ServiceError) as info, runner.admit():
+            pass
+        assert info.value.kind is ErrorKind.QUEUE_FULL
+        with runner.admit(reserved=True):
+            assert runner.admitted == runner.capacity + 1
+            with pytest.raises(ServiceError), runner.admit():  # still full for the others
+                pass
+            futures = [runner.submit(_image(), _far(), _record) for _ in range(runner.capacity + 1)]
+            assert all(f.result(WAIT_S) for f in futures)
+    assert runner.admitted == 0

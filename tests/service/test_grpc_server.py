@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import queue
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -150,6 +151,33 @@ def test_overload_gives_resource_exhausted_with_retry_after(slow_models_dir):
             if c.code() == grpc.StatusCode.RESOURCE_EXHAUSTED:
                 assert "capacity" in c.details()
                 assert int(dict(c.trailing_metadata())["retry-after"]) >= 1
+
+
+def test_a_stream_keeps_its_frames_while_a_flood_of_calls_is_refused(slow_models_dir):
+    """Stream frames are admitted past the capacity (service.engine): the flood gets RESOURCE_EXHAUSTED, the
+    stream no error result."""
+    with running(make_settings(slow_models_dir, sessions=1, queue_size=2)) as run, \
+            grpc.insecure_channel(run.grpc_target) as channel:
+        stub = grasp_pb2_grpc.GraspDetectorStub(channel)
+        image = encode(camera_frame())
+        done, codes = threading.Event(), []
+
+        def flood() -> None:  # always more calls in flight than the model's capacity
+            while not done.is_set():
+                calls = [stub.Detect.future(grasp_pb2.Frame(image=image), timeout=RPC_TIMEOUT_S) for _ in range(16)]
+                codes.extend(c.code() for c in calls)
+
+        flooder = threading.Thread(target=flood)
+        flooder.start()
+        try:
+            wait_until(lambda: grpc.StatusCode.RESOURCE_EXHAUSTED in codes, "the flood to be refused", RPC_TIMEOUT_S)
+            frames = (grasp_pb2.Frame(frame_id=i, image=image) for i in range(20))
+            results = list(stub.DetectStream(frames, timeout=120))
+        finally:
+            done.set()
+            flooder.join()
+        assert [r.error.code for r in results if r.HasField("error")] == []
+        assert results[-1].frame_id == 19 and len(results) + results[-1].dropped_before == 20
 
 
 def test_deadline_exceeded_and_dropped_before_compute(slow_models_dir):
