@@ -16,6 +16,7 @@ The routes are module-level functions on two routers (``detection_routes``, toke
 
 from __future__ import annotations
 
+import collections
 import time
 from functools import partial
 from pathlib import Path
@@ -46,6 +47,7 @@ MULTIPART = "multipart/form-data"
 IMAGE_FIELD = "image"
 MAX_FORM_FIELDS = 8
 UNMATCHED_ROUTE = "unmatched"
+BODY_NOT_RECEIVED = "body_not_received"  # the route label of a request whose client left before its body arrived
 CLIENT_CLOSED_REQUEST = 499  # nginx's status for a client gone before its answer (a metrics label only)
 PLATFORM = "onnxruntime_onnx"
 PAGE = Path(__file__).resolve().parent / "static" / "index.html"
@@ -102,6 +104,42 @@ class _MetricsMiddleware:
             self.metrics.request_seconds.labels(
                 "http", getattr(route, "path", UNMATCHED_ROUTE), str(status["code"])
             ).observe(time.monotonic() - started)
+
+
+class _BodyFirst:
+    """A request reaches the app only once its whole body has arrived (bodies declared over ``limit`` bytes, or
+    growing past it, go on as they come, for the app to refuse: 413).
+
+    A client that leaves, or is closed for missing its receipt deadline (``service.connections``), before its
+    body has arrived then costs this one awaited message instead of a request unwound through the routes; a
+    wave of 1,500 slow bodies shed at once cost the event loop up to a second that way (docs/SERVICE.md, the
+    soak). It is counted under the route ``body_not_received`` with nginx's 499.
+    """
+
+    def __init__(self, app: ASGIApp, metrics: Metrics, limit: int) -> None:
+        self.app, self.metrics, self.limit = app, metrics, limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        declared = dict(scope.get("headers") or ()).get(b"content-length", b"")
+        if scope["type"] != "http" or (declared.isdigit() and int(declared) > self.limit):
+            await self.app(scope, receive, send)
+            return
+        started = time.monotonic()
+        held: collections.deque[Message] = collections.deque()
+        size = 0
+        while not held or (held[-1].get("more_body", False) and size <= self.limit):
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                self.metrics.request_seconds.labels("http", BODY_NOT_RECEIVED, str(CLIENT_CLOSED_REQUEST)).observe(
+                    time.monotonic() - started)
+                return
+            held.append(message)
+            size += len(message.get("body", b""))
+
+        async def replay() -> Message:
+            return held.popleft() if held else await receive()
+
+        await self.app(scope, replay, send)
 
 
 async def _read_body(request: Request, limit: int) -> bytes:
@@ -299,6 +337,7 @@ def create_app(pipeline: RequestPipeline, metrics: Metrics, tokens: Tokens | Non
     app.state.tokens = tokens
     app.state.page = PAGE.read_text(encoding="utf-8")
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
+    app.add_middleware(_BodyFirst, metrics=metrics, limit=pipeline.settings.max_body_bytes)  # outermost
     app.add_exception_handler(ServiceError, _service_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(ClientDisconnect, _client_gone)

@@ -136,7 +136,12 @@ def _run_attacks(kind: str, n: int, port: int, **kwargs) -> list:
 @pytest.mark.parametrize(("kind", "reason"), [("idle", "header_timeout"), ("slow_headers", "header_timeout"),
                                               ("slow_body", "body_timeout"), ("chunked", "body_timeout")])
 def test_a_request_that_does_not_arrive_in_time_is_answered_408_and_closed(limited, kind, reason):
+    def abandoned() -> tuple[float, float]:  # (never reached the app, reached it), requests whose client left
+        return tuple(_metric(limited.url, "grasp_request_duration_seconds_count", protocol="http", route=route,
+                             status="499") for route in ("body_not_received", "/grasps"))
+
     before = _metric(limited.url, "grasp_connections_closed_total", protocol="http", reason=reason)
+    abandoned_before = abandoned()
     with Legit(limited.url) as legit:
         outcomes = _run_attacks(kind, 20, _port(limited.url), trickle_s=0.2, hold_s=DEADLINE_S + 4 * SLACK_S)
     assert all(o.closed is not None for o in outcomes), [o for o in outcomes if o.closed is None]
@@ -145,6 +150,9 @@ def test_a_request_that_does_not_arrive_in_time_is_answered_408_and_closed(limit
     after = _metric(limited.url, "grasp_connections_closed_total", protocol="http", reason=reason)
     assert after - before == 20
     assert legit.outcomes and set(legit.outcomes) == {200}
+    # a body that never came never reached the app's routes (service.http_app._BodyFirst)
+    never, reached = (a - b for a, b in zip(abandoned(), abandoned_before, strict=True))
+    assert (never, reached) == ((20.0, 0.0) if reason == "body_timeout" else (0.0, 0.0))
 
 
 @pytest.mark.slow
