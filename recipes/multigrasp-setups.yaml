@@ -6,7 +6,9 @@
 # crops. Opening 1.3 (v10's); the score calibrated on validation trials pooled over the nominal and wide setups;
 # chosen against v10 on validation objects of both; the figures on held-out objects, with the `high-tilt` family
 # (higher and more tilted than any training camera) held out from every choice.
-# Run: grasp recipe run recipes/multigrasp-setups.yaml   (about 1 h on 2 cores; docs/RECIPES.md)
+# A candidate, not shipped: v11 lost its validation choice to v10 (pooled validation 77.8 % against 78.6 %;
+# docs/HISTORY.md "Multi-grasp v11"), so its ship stage refuses it. The next setup run starts from here.
+# Run: grasp recipe run recipes/multigrasp-setups.yaml   (about 41 min on 2 cores; docs/RECIPES.md)
 name: multigrasp-setups
 model: multigrasp
 version: 11
