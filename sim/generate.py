@@ -187,9 +187,10 @@ def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
         cost = {"seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
         return SceneFiles(index, {f"{stem}{SKIPPED}": json.dumps({"reason": str(e)}).encode()},
                           stats | cost | {"skipped": True})
+    jaw_px = jaw_for(cfg, spec)
     labelled = label_scene(
-        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, jaw_for(cfg, spec), cfg.fingers(),
-        _proposer(cfg, jaw_for(cfg, spec)),
+        world, spec, np.random.default_rng(s_label), cfg.n_antipodal, cfg.n_random, jaw_px, cfg.fingers(),
+        _proposer(cfg, jaw_px),
     )
     trials = [
         {"kind": c.kind, "target": c.target, "rect": [float(v) for v in c.rect], **r.to_dict()}
