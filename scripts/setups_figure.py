@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from grasp.framing import frame_to_input, scale_for
+from grasp.framing import frame_to_input
 from sim.camera import frame_scale
 from sim.objects import parse_objects
 from sim.randomise import DrawOptions
@@ -49,7 +49,7 @@ def main() -> None:
             spec = make_scene(world, seed, refs, OBJECTS_PER_SCENE, options=DrawOptions(setup=family))
             world.build(spec)
             obs = world.render()
-            scale = frame_scale(0.7) if obs.calibration is None else scale_for(obs.calibration)
+            scale = frame_scale(metres_per_pixel=obs.calibration)
             net, _ = frame_to_input(obs.rgb, NET_INPUT, scale)
             c = spec.camera
             tiles += [_tile(obs.rgb, f"{family or 'nominal'}: {c.width} px, {c.distance:.2f} m"),

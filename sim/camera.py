@@ -188,10 +188,11 @@ class Camera:
         return float(np.linalg.norm(b - a))
 
 
-def frame_scale(object_scale: float) -> float:
+def frame_scale(object_scale: float = DEFAULT_SCALE, metres_per_pixel: float | None = None) -> float:
     """Scale for ``grasp.framing.frame_to_input`` that brings a sim frame to a model's object scale.
 
-    A model's ``object_scale`` is in network pixels per Cornell camera pixel;
-    the sim renders at ``NOMINAL_METRES_PER_PIXEL`` at its nominal height.
+    A model's ``object_scale`` is in network pixels per Cornell camera pixel.  ``metres_per_pixel``: the frame's
+    at the table as its cell's calibration reports (``Observation.calibration``, a setup family's scene); None:
+    the nominal camera, which renders at ``NOMINAL_METRES_PER_PIXEL`` at its nominal height.
     """
-    return scale_for(NOMINAL_METRES_PER_PIXEL, object_scale)
+    return scale_for(NOMINAL_METRES_PER_PIXEL if metres_per_pixel is None else metres_per_pixel, object_scale)

@@ -40,7 +40,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from grasp.framing import frame_to_input, scale_for
+from grasp.framing import frame_to_input
+from sim.camera import frame_scale
 from sim.defaults import CAMERA_HEIGHT_RANGE, DEFAULT_ANTIPODAL, DEFAULT_RANDOM, TRAIN_OBJECTS
 from sim.engines import default_workers, imap_unordered
 from sim.gripper import SIM_FINGERS, Fingers
@@ -168,7 +169,7 @@ def jaw_for(cfg: GenerateConfig, spec: SceneSpec) -> float:
     """The labels' jaw size in the camera's pixels: ``cfg.jaw_px`` as the network sees it (a setup scene's
     frame is scaled by its calibration; the jaw size is not executed, only regressed)."""
     calibration = spec.camera.calibration
-    return cfg.jaw_px if calibration is None else cfg.jaw_px / scale_for(calibration)
+    return cfg.jaw_px if calibration is None else cfg.jaw_px / frame_scale(metres_per_pixel=calibration)
 
 
 def generate_scene(index: int, cfg: GenerateConfig) -> SceneFiles:
@@ -217,7 +218,7 @@ def net_view(stem: str, obs: Observation, positives: np.ndarray, negatives: np.n
 
     Rectangles whose centre leaves the crop are dropped.
     """
-    rgb, framing = frame_to_input(obs.rgb, size, scale_for(obs.calibration))
+    rgb, framing = frame_to_input(obs.rgb, size, frame_scale(metres_per_pixel=obs.calibration))
     m = np.array([[framing.scale, 0.0, framing.offset_x], [0.0, framing.scale, framing.offset_y]])
     depth = cv2.warpAffine(obs.depth, m, (size, size), flags=cv2.INTER_NEAREST, borderValue=0.0)
 

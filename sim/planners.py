@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from grasp import manifest
-from grasp.framing import frame_to_input, scale_for
+from grasp.framing import frame_to_input
 from grasp.geometry import wrap_angle
 from grasp.onnx_contract import INPUT_NAME, OUTPUT_NAMES, open_session
 from grasp.postprocess import Ranked, rank_grasps
@@ -77,13 +77,7 @@ class OnnxModel:
 
     def scale(self, metres_per_pixel: float | None) -> float:
         """Network px per frame px for a frame of ``metres_per_pixel`` (None: the nominal camera's)."""
-        return _net_scale(metres_per_pixel, self.object_scale)
-
-
-def _net_scale(metres_per_pixel: float | None, object_scale: float) -> float:
-    if metres_per_pixel is None:
-        return frame_scale(object_scale)
-    return scale_for(metres_per_pixel, object_scale)
+        return frame_scale(self.object_scale, metres_per_pixel)
 
 
 class ServiceModel:
@@ -112,7 +106,7 @@ class ServiceModel:
         ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         if not ok:
             raise RuntimeError("cannot encode the frame as PNG")
-        scale = _net_scale(metres_per_pixel, self.object_scale)
+        scale = frame_scale(self.object_scale, metres_per_pixel)
         query = urllib.parse.urlencode({"model": self.model, "top_k": self.top_k, "scale": scale})
         req = urllib.request.Request(
             f"{self.url}/grasps?{query}",
